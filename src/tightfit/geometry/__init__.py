@@ -1,0 +1,1 @@
+"""Geometry: peg profiles, prisms and holes, SE(3) helpers."""

@@ -1,0 +1,1 @@
+"""handmodel (not built yet)."""

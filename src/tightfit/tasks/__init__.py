@@ -1,0 +1,1 @@
+"""tasks (not built yet)."""
