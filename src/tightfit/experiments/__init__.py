@@ -1,0 +1,1 @@
+"""Experiments: trial runners, results, tables, plots and videos."""

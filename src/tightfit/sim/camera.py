@@ -1,0 +1,445 @@
+"""Simulated static RGB-D camera (RealSense-D415-like): MuJoCo rendering plus a sensor noise model.
+
+The controller sees the world only through camera frames (DESIGN.md), so this module is where
+the simulated workcell decides how good those frames are. Geometry follows the D415 (FACTS.md):
+65 deg horizontal FOV, 55 mm stereo baseline, subpixel disparity error ~0.08 px, giving a depth
+RMS error sigma(Z) = Z^2 * s / (f_native * B). Frames come at 30 Hz of *simulated* time.
+
+Conventions: SI units (metres, seconds); camera frame is OpenCV's (x right, y down, z forward);
+depth is metric distance along the optical axis (not along the ray); depth 0 means "no depth".
+"""
+from __future__ import annotations
+
+import functools
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import ndtri
+
+from tightfit.robot.interfaces import Camera, CameraIntrinsics, RGBDFrame
+
+# --- D415-like sensor constants (FACTS.md where facts, "choice" where ours) -------------------
+IMAGE_WIDTH_PX = 640
+IMAGE_HEIGHT_PX = 480
+HFOV_DEG = 65.0  # D415 depth horizontal field of view
+FRAME_RATE_HZ = 30.0  # the tracker runs at 30 Hz (paper)
+STEREO_BASELINE_M = 0.055  # D415 baseline
+SUBPIXEL_DISPARITY_PX = 0.08  # D415 subpixel disparity RMS error
+NATIVE_DEPTH_WIDTH_PX = 1280  # disparity is measured on the native 1280-wide depth image
+# Focal length (px) of the native 1280-wide depth image: the noise formula uses this one, not
+# the focal length of our 640-wide output, because that is where disparity is matched.
+NATIVE_DEPTH_FOCAL_PX = (NATIVE_DEPTH_WIDTH_PX / 2.0) / math.tan(math.radians(HFOV_DEG) / 2.0)
+DEPTH_UNIT_M = 1.0e-4  # choice: 0.1 mm depth unit, a D415 setting (z16 then spans 6.5 m)
+MIN_DEPTH_M = 0.16  # choice: D415 minimum range at 640x480 (~0.16 m); closer -> 0
+MAX_DEPTH_M = 3.0  # choice: beyond this the D415 is useless for us; farther -> 0
+# choice: neighbouring-pixel depth jump (m) above which stereo matching fails at an edge
+EDGE_JUMP_THRESHOLD_M = 0.01
+EDGE_DROP_PROBABILITY = 0.6  # choice: fraction of edge pixels that come back empty
+RANDOM_DROPOUT_RATE = 0.001  # choice: 0.1 % of pixels missing anywhere
+RGB_NOISE_SIGMA_LEVELS = 2.0  # choice: per-pixel Gaussian RGB noise, in 8-bit intensity levels
+# Multisampling makes llvmpipe rendering ~2x slower and blends depth-edge colours; a stereo depth
+# camera has crisp (missing) edges anyway, so render without it.
+RENDER_MSAA_SAMPLES = 0
+
+
+def fovy_deg_for(width: int, height: int, hfov_deg: float) -> float:
+    """MuJoCo's vertical FOV (deg) for an image whose horizontal FOV is hfov_deg (square pixels)."""
+    f_px = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    return math.degrees(2.0 * math.atan((height / 2.0) / f_px))
+
+
+def intrinsics_for(width: int, height: int, hfov_deg: float) -> CameraIntrinsics:
+    """Pinhole intrinsics (OpenCV pixel convention) of a MuJoCo camera with this horizontal FOV."""
+    f_px = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    # OpenGL's symmetric frustum puts the optical axis at the image centre; with OpenCV's
+    # convention (integer coordinates at pixel centres) that is (W-1)/2, (H-1)/2.
+    return CameraIntrinsics(
+        width=width, height=height, fx=f_px, fy=f_px, cx=(width - 1) / 2.0, cy=(height - 1) / 2.0
+    )
+
+
+D415_INTRINSICS = intrinsics_for(IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX, HFOV_DEG)
+FOVY_DEG = fovy_deg_for(IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX, HFOV_DEG)
+
+# MuJoCo cameras look along -z with y up; OpenCV looks along +z with y down.
+_R_MJCAM_CVCAM = np.diag([1.0, -1.0, -1.0])
+
+
+# --- noise models -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DepthNoiseModel:
+    """Stereo depth error model of a D415-like sensor: noise, quantisation, range and dropouts."""
+
+    baseline_m: float = STEREO_BASELINE_M
+    subpixel_disparity_px: float = SUBPIXEL_DISPARITY_PX
+    native_focal_px: float = NATIVE_DEPTH_FOCAL_PX
+    depth_unit_m: float = DEPTH_UNIT_M
+    min_depth_m: float = MIN_DEPTH_M
+    max_depth_m: float = MAX_DEPTH_M
+    edge_jump_threshold_m: float = EDGE_JUMP_THRESHOLD_M
+    edge_drop_probability: float = EDGE_DROP_PROBABILITY
+    random_dropout_rate: float = RANDOM_DROPOUT_RATE
+
+    def sigma_m(self, z_m: ArrayLike) -> NDArray[np.float64]:
+        """Depth RMS error (m) at depth z_m: Z^2 s / (f B), the disparity error mapped to depth."""
+        z = np.asarray(z_m, dtype=np.float64)
+        return z * z * self.subpixel_disparity_px / (self.native_focal_px * self.baseline_m)
+
+    def sigma_quantised_m(self, z_m: ArrayLike) -> NDArray[np.float64]:
+        """Total RMS error (m) with rounding to the depth unit (uniform, variance unit^2/12)."""
+        return np.sqrt(self.sigma_m(z_m) ** 2 + self.depth_unit_m**2 / 12.0)
+
+    def edge_mask(self, depth_m: NDArray[np.floating]) -> NDArray[np.bool_]:
+        """Pixels next to a depth discontinuity larger than the threshold (both sides of it)."""
+        # Empty pixels count as very far, so silhouettes against "nothing" are edges too.
+        d = np.array(depth_m, dtype=np.float32)
+        d[d <= 0] = 1e3
+        jump_x = np.abs(np.diff(d, axis=1)) > self.edge_jump_threshold_m
+        jump_y = np.abs(np.diff(d, axis=0)) > self.edge_jump_threshold_m
+        mask = np.zeros(d.shape, dtype=bool)
+        mask[:, 1:] |= jump_x
+        mask[:, :-1] |= jump_x
+        mask[1:, :] |= jump_y
+        mask[:-1, :] |= jump_y
+        return mask
+
+    def apply(self, depth_m: NDArray[np.floating], rng: np.random.Generator) -> NDArray[np.float32]:
+        """A noisy float32 sensor reading of the true depth image depth_m (0 = no surface)."""
+        true = np.asarray(depth_m, dtype=np.float32)
+        valid = true > 0
+        # float32 throughout: this runs on 0.3 M pixels 30 times a simulated second.
+        k = np.float32(self.subpixel_disparity_px / (self.native_focal_px * self.baseline_m))
+        noisy = true + (k * true * true) * _standard_normal(rng, true.shape)
+        # The sensor reports integer multiples of the depth unit.
+        unit = np.float32(self.depth_unit_m)
+        noisy = np.rint(noisy * (np.float32(1.0) / unit)) * unit
+        valid &= (noisy >= self.min_depth_m) & (noisy <= self.max_depth_m)
+        # Stereo matching fails near depth edges (occlusion, mixed windows), now and then anywhere.
+        u = rng.random(true.shape, dtype=np.float32)  # one draw decides both kinds of dropout
+        edge = self.edge_mask(true)
+        valid &= ~(edge & (u < self.edge_drop_probability))
+        valid &= ~(~edge & (u < self.random_dropout_rate))
+        return np.where(valid, noisy, np.float32(0.0)).astype(np.float32, copy=False)
+
+
+@dataclass(frozen=True)
+class RgbNoiseModel:
+    """Per-pixel Gaussian intensity noise of the colour image (sensor read and shot noise)."""
+
+    sigma_levels: float = RGB_NOISE_SIGMA_LEVELS
+
+    def apply(self, rgb: NDArray[np.uint8], rng: np.random.Generator) -> NDArray[np.uint8]:
+        """A noisy copy of the 8-bit RGB image."""
+        if self.sigma_levels <= 0:
+            return rgb.copy()
+        table = _gaussian_quantiles(float(self.sigma_levels))
+        idx = rng.integers(0, 256, size=rgb.shape, dtype=np.uint8)
+        out = rgb.astype(np.int16) + np.take(table, idx)
+        return np.clip(out, 0, 255).astype(np.uint8)
+
+
+# Gaussian noise by table look-up: a random integer indexes equiprobable quantiles of N(0, 1),
+# i.e. inverse-CDF sampling on a grid. It is ~4x faster than rng.standard_normal on 0.3-0.9 M
+# pixels a frame, which matters at 30 frames per simulated second; the tails are cut at ~4.3
+# sigma (16-bit table) or ~2.9 sigma (8-bit), which a depth or an 8-bit image hardly notices.
+@functools.lru_cache(maxsize=1)
+def _normal_quantiles_16bit() -> NDArray[np.float32]:
+    """65536 equiprobable quantiles of N(0, 1), rescaled to unit std."""
+    q = ndtri((np.arange(65536) + 0.5) / 65536.0)
+    return (q / q.std()).astype(np.float32)
+
+
+def _standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> NDArray[np.float32]:
+    """Standard-normal float32 samples (table look-up, see above)."""
+    return np.take(_normal_quantiles_16bit(), rng.integers(0, 65536, size=shape, dtype=np.uint16))
+
+
+@functools.lru_cache(maxsize=8)
+def _gaussian_quantiles(sigma: float) -> NDArray[np.int16]:
+    """256 equiprobable quantiles of N(0, sigma^2) (std rescaled to sigma), rounded to levels."""
+    # Rounding the noise is exact: rint(rgb + n) == rgb + rint(n) for integer rgb.
+    q = ndtri((np.arange(256) + 0.5) / 256.0)
+    return np.rint(q * (sigma / q.std())).astype(np.int16)
+
+
+# --- scene building and calibration -------------------------------------------------------------
+def add_camera(
+    spec: mujoco.MjSpec,
+    name: str,
+    position_m: Sequence[float],
+    lookat_m: Sequence[float],
+    up: Sequence[float] = (0.0, 0.0, 1.0),
+) -> None:
+    """Add a fixed D415-like camera under the worldbody, at position_m and looking at lookat_m."""
+    pos = np.asarray(position_m, dtype=float)
+    forward = np.asarray(lookat_m, dtype=float) - pos
+    if np.linalg.norm(forward) < 1e-9:
+        raise ValueError("camera position and look-at point coincide")
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(up, dtype=float))
+    if np.linalg.norm(right) < 1e-6:
+        raise ValueError("up vector is parallel to the viewing direction")
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(right, forward)
+    # MuJoCo camera axes in the world: x right, y up, z backwards (it looks along -z).
+    R = np.column_stack([right, cam_up, -forward])
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, R.flatten())
+    cam = spec.worldbody.add_camera(name=name, pos=pos.tolist(), quat=quat.tolist())
+    cam.fovy = FOVY_DEG  # MuJoCo's fovy is in degrees whatever the compiler's angle unit
+    cam.resolution = [IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX]
+
+
+def T_world_cam_opencv(
+    model: mujoco.MjModel, data: mujoco.MjData | None, camera_name: str
+) -> NDArray[np.float64]:
+    """4x4 pose of the named camera in the world frame, OpenCV axes (x right, y down, z forward)."""
+    cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
+    if cam_id < 0:
+        raise ValueError(f"no camera named {camera_name!r}")
+    R_mj: NDArray[np.float64]
+    if data is not None and np.any(data.cam_xmat[cam_id]):
+        p = np.array(data.cam_xpos[cam_id], dtype=float)
+        R_mj = np.array(data.cam_xmat[cam_id], dtype=float).reshape(3, 3)
+    elif model.cam_bodyid[cam_id] == 0:
+        # A camera fixed to the world: its model pose is its world pose (no kinematics needed).
+        p = np.array(model.cam_pos[cam_id], dtype=float)
+        R9 = np.zeros(9)
+        mujoco.mju_quat2Mat(R9, np.asarray(model.cam_quat[cam_id], dtype=float))
+        R_mj = R9.reshape(3, 3)
+    else:
+        raise ValueError("camera is attached to a moving body: pass data after mj_forward")
+    T = np.eye(4)
+    T[:3, :3] = R_mj @ _R_MJCAM_CVCAM
+    T[:3, 3] = p
+    return T
+
+
+# --- rendering ----------------------------------------------------------------------------------
+class _RgbdRenderer:
+    """One-pass RGB + metric depth rendering on top of mujoco.Renderer."""
+
+    def __init__(self, model: mujoco.MjModel, width: int, height: int) -> None:
+        # The MSAA sample count is read when the GL context is made: set it only for that moment,
+        # so that other renderers of the same model keep their own choice.
+        saved = int(model.vis.quality.offsamples)
+        model.vis.quality.offsamples = RENDER_MSAA_SAMPLES
+        try:
+            self._renderer = mujoco.Renderer(model, height=height, width=width)
+        finally:
+            model.vis.quality.offsamples = saved
+        self._model = model
+        self.width, self.height = width, height
+        flags = self._renderer.scene.flags
+        # Shadows and reflections cost ~4x in software GL (DESIGN.md); skybox and haze are
+        # backdrop effects a depth camera must not see.
+        for flag in (
+            mujoco.mjtRndFlag.mjRND_SHADOW,
+            mujoco.mjtRndFlag.mjRND_REFLECTION,
+            mujoco.mjtRndFlag.mjRND_SKYBOX,
+            mujoco.mjtRndFlag.mjRND_HAZE,
+        ):
+            flags[flag] = 0
+        # One mjr_render and one read of both buffers, instead of Renderer's two full renders
+        # (colour, then depth); needs Renderer internals, so fall back to the public path.
+        r = self._renderer
+        self._one_pass = all(hasattr(r, a) for a in ("_mjr_context", "_rect", "_gl_context"))
+        self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+        self._depth = np.empty((height, width), dtype=np.float32)
+
+    def render(
+        self, data: mujoco.MjData, camera: int | str
+    ) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+        """Noise-free RGB (H, W, 3) uint8 and depth (H, W) float32 in metres, 0 where no surface."""
+        r = self._renderer
+        if not self._one_pass:
+            r.update_scene(data, camera)
+            rgb = r.render()
+            r.enable_depth_rendering()
+            try:
+                r.update_scene(data, camera)
+                depth = r.render()
+            finally:
+                r.disable_depth_rendering()
+            far = self._model.vis.map.zfar * self._model.stat.extent
+            return rgb, np.where(depth < 0.999 * far, depth, 0).astype(np.float32)
+        r.update_scene(data, camera)
+        if r._gl_context:
+            r._gl_context.make_current()
+        mujoco.mjr_render(r._rect, r.scene, r._mjr_context)
+        mujoco.mjr_readPixels(self._rgb, self._depth, r._rect, r._mjr_context)
+        return np.flipud(self._rgb).copy(), self._metric_depth(np.flipud(self._depth))
+
+    def _metric_depth(self, zbuf: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Metric depth along the optical axis from MuJoCo's reversed-Z depth buffer."""
+        extent = self._model.stat.extent
+        # Near/far in float32, as glFrustum sees them (the same coefficients as mujoco.Renderer).
+        znear = np.float32(self._model.vis.map.znear * extent)
+        zfar = np.float32(self._model.vis.map.zfar * extent)
+        c = -(zfar + znear) / (zfar - znear)
+        d = -(np.float32(2) * zfar * znear) / (zfar - znear)
+        c = np.float32(-0.5) * c - np.float32(0.5)
+        d = np.float32(-0.5) * d
+        # float32 suffices here (Renderer uses float64): with reversed Z the buffer value is
+        # ~znear/depth, far above c ~ znear/zfar, so the relative error stays ~1e-7 (0.1 um at 1 m).
+        # A cleared (untouched) pixel reads 0 with ZEROFAR: that is "no surface".
+        depth = np.zeros(zbuf.shape, dtype=np.float32)
+        np.divide(d, zbuf + c, out=depth, where=zbuf > 0)
+        return depth
+
+    def close(self) -> None:
+        """Free the GL context."""
+        self._renderer.close()
+
+
+def measure_render_ms(
+    model: mujoco.MjModel, camera_name: str, n: int = 30, data: mujoco.MjData | None = None
+) -> float:
+    """Mean wall time (ms) of one noise-free 640x480 RGB + depth frame of this model's camera.
+
+    Rendering, read-back and conversion to metric depth; the noise models are not included.
+    Without data the model is rendered in its initial configuration.
+    """
+    if data is None:
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+    renderer = _RgbdRenderer(model, IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX)
+    try:
+        renderer.render(data, camera_name)  # warm-up: shader compilation, buffer allocation
+        t0 = time.perf_counter()
+        for _ in range(n):
+            renderer.render(data, camera_name)
+        return (time.perf_counter() - t0) / n * 1e3
+    finally:
+        renderer.close()
+
+
+# --- the camera -----------------------------------------------------------------------------------
+class SimCamera(Camera):
+    """A static D415-like RGB-D camera in a MuJoCo scene, delivering frames at 30 Hz of sim time.
+
+    clock_fn gives the simulated time (s); frames are rendered from `data` as it is when a new
+    tick's frame is first asked for. With noise=False frames are the ideal render_rgbd() output
+    (no noise, quantisation, range limits or dropouts). Frame arrays are read-only because the
+    same frame object is handed to every caller within a tick.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        camera_name: str,
+        clock_fn: Callable[[], float],
+        seed: int,
+        noise: bool = True,
+        *,
+        depth_noise: DepthNoiseModel | None = None,
+        rgb_noise: RgbNoiseModel | None = None,
+        T_world_cam_calibrated: NDArray[np.float64] | None = None,
+    ) -> None:
+        self._model = model
+        self._data = data
+        self._name = camera_name
+        self._cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
+        if self._cam_id < 0:
+            raise ValueError(f"no camera named {camera_name!r}")
+        self._clock_fn = clock_fn
+        self._seed = int(seed)
+        self._noise = noise
+        self.depth_noise = depth_noise or DepthNoiseModel()
+        self.rgb_noise = rgb_noise or RgbNoiseModel()
+        fovy = float(model.cam_fovy[self._cam_id])
+        if abs(fovy - FOVY_DEG) > 1e-3:
+            warnings.warn(
+                f"camera {camera_name!r} has fovy {fovy:.3f} deg, not the D415's {FOVY_DEG:.3f}",
+                stacklevel=2,
+            )
+        # Intrinsics follow the model's actual fovy, so projection stays right either way.
+        f_px = (IMAGE_HEIGHT_PX / 2.0) / math.tan(math.radians(fovy) / 2.0)
+        self._intrinsics = CameraIntrinsics(
+            width=IMAGE_WIDTH_PX,
+            height=IMAGE_HEIGHT_PX,
+            fx=f_px,
+            fy=f_px,
+            cx=(IMAGE_WIDTH_PX - 1) / 2.0,
+            cy=(IMAGE_HEIGHT_PX - 1) / 2.0,
+        )
+        znear = model.vis.map.znear * model.stat.extent
+        if znear > self.depth_noise.min_depth_m:
+            warnings.warn(
+                f"near clip plane {znear:.3f} m is beyond the sensor's minimum range", stacklevel=2
+            )
+        # Extrinsics "from calibration": exact unless the workcell injects a calibration error.
+        if T_world_cam_calibrated is not None:
+            self._T_world_cam = np.array(T_world_cam_calibrated, dtype=float)
+        else:
+            world_fixed = model.cam_bodyid[self._cam_id] == 0
+            self._T_world_cam = T_world_cam_opencv(
+                model, None if world_fixed else data, camera_name
+            )
+        self._renderer: _RgbdRenderer | None = _RgbdRenderer(model, IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX)
+        self._cached_tick: int | None = None
+        self._cached_frame: RGBDFrame | None = None
+        self.frames_rendered = 0  # frames made by latest_frame: at most one per tick
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return self._intrinsics
+
+    @property
+    def T_world_cam(self) -> NDArray[np.float64]:
+        """4x4 pose of the camera (OpenCV convention) in the world frame, from calibration."""
+        return self._T_world_cam.copy()
+
+    @property
+    def frame_rate_hz(self) -> float:
+        return FRAME_RATE_HZ
+
+    def _tick(self, t_s: float) -> int:
+        # The epsilon keeps t = k / 30 (computed in floating point) on tick k, not k - 1.
+        return int(math.floor(t_s * FRAME_RATE_HZ + 1e-6))
+
+    def latest_frame(self) -> RGBDFrame:
+        """The frame of the most recent 30 Hz tick at or before now (rendered once per tick)."""
+        tick = self._tick(self._clock_fn())
+        if tick == self._cached_tick and self._cached_frame is not None:
+            return self._cached_frame
+        # Rendered lazily on first request: the image shows the state at that moment, which lags
+        # the tick time by less than one frame period; time_s is the nominal capture time.
+        rgb, depth = self.render_rgbd()
+        self.frames_rendered += 1
+        if self._noise:
+            # One generator per (seed, tick): a frame's noise does not depend on which earlier
+            # ticks happened to be requested.
+            rng = np.random.default_rng([self._seed % 2**63, tick % 2**63])
+            depth = self.depth_noise.apply(depth, rng)
+            rgb = self.rgb_noise.apply(rgb, rng)
+        rgb.flags.writeable = False
+        depth.flags.writeable = False
+        frame = RGBDFrame(rgb=rgb, depth_m=depth, time_s=tick / FRAME_RATE_HZ)
+        self._cached_tick, self._cached_frame = tick, frame
+        return frame
+
+    def render_rgbd(self) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+        """Noise-free RGB and depth (m along the optical axis, 0 = no surface) of the state now."""
+        if self._renderer is None:
+            raise RuntimeError("camera is closed")
+        return self._renderer.render(self._data, self._cam_id)
+
+    def close(self) -> None:
+        """Release the renderer's GL context (the camera cannot render afterwards)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> SimCamera:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
