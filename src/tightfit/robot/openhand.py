@@ -86,7 +86,7 @@ JOINT_ARMATURE_KG_M2 = 5e-4  # reflected bearing/pulley inertia; keeps light lin
 ACTUATOR_RANGE_RAD = (0.0, (R_P_M * Q_P_RANGE_RAD[1] + R_D_M * Q_D_RANGE_RAD[1]) / R_A_M)
 MOTOR_TORQUE_LIMIT_NM = 0.6  # a current-limited Dynamixel: max tendon tension 75 N
 # Position servo of the actuator pulley (Dynamixel P gain plus tendon stretch, lumped).
-SERVO_STIFFNESS_NM_RAD = 5.0
+SERVO_STIFFNESS_NM_RAD = 2.0
 SERVO_DAMPING_NMS_RAD = 0.05
 
 # --- contact ----------------------------------------------------------------------------------
@@ -157,7 +157,7 @@ def free_finger_angles(a: float) -> tuple[float, float]:
 OPEN_COMMAND: NDArray[np.float64] = np.zeros(N_FINGERS)  # tendons slack, fingers on their stops
 # Extra actuator angle past first contact: sets the grip force through the servo stiffness
 # (about SERVO_STIFFNESS * squeeze / R_A tendon tension) and leaves room for differential moves.
-GRASP_SQUEEZE_RAD = 0.25
+GRASP_SQUEEZE_RAD = 0.15
 GRASP_WIDTH_RANGE_M = (0.020, 0.060)
 
 

@@ -221,7 +221,7 @@ def _add_room(spec: mujoco.MjSpec) -> None:
                         pos=[TABLE_CENTRE_XY_M[0], TABLE_CENTRE_XY_M[1], -sz], material=mat.name,
                         friction=[0.6, 0.005, 0.0001])
     table.solref = [0.004, 1.0]
-    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.75],
+    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.5], pos=[0, 0, -0.75],
                 rgba=[0.35, 0.35, 0.38, 1], contype=0, conaffinity=0)
     wb.add_geom(name="back_wall", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 2.0, 1.2], pos=[-0.9, 0, 0.3],
                 rgba=[0.8, 0.8, 0.78, 1], contype=0, conaffinity=0)
