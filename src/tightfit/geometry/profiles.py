@@ -21,23 +21,43 @@ class ProfileError(ValueError):
     """A peg outline that cannot be used (non-convex, self-intersecting, wrong units...)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Profile:
     """A convex polygon, counter-clockwise, centred on its area centroid (metres)."""
 
     name: str
     vertices: NDArray[np.float64] = field(repr=False)
 
+    def __post_init__(self) -> None:
+        # A read-only float copy: profiles are shared (peg, hole, specs) and must not change.
+        v = np.array(self.vertices, dtype=float)
+        v.flags.writeable = False
+        object.__setattr__(self, "vertices", v)
+
+    # The generated dataclass __eq__/__hash__ would compare arrays element-wise and fail
+    # (frozen specs holding a profile are compared and hashed), so compare by value here.
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Profile):
+            return NotImplemented
+        return self.name == other.name and np.array_equal(self.vertices, other.vertices)
+
+    def __hash__(self) -> int:
+        return hash((self.name, self.vertices.tobytes()))
+
     @staticmethod
     def from_outline(name: str, points: ArrayLike) -> "Profile":
         """Validate an outline (N x 2, metres, either orientation) and build a profile."""
-        pts = np.asarray(points, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
+        try:
+            pts = np.asarray(points, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ProfileError(f"profile {name!r}: outline is not an (N, 2) array of numbers ({err})") from None
+        if pts.ndim != 2 or pts.shape[1] != 2:
             raise ProfileError(f"profile {name!r}: expected an (N>=3, 2) array of points, got shape {pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise ProfileError(f"profile {name!r}: outline contains NaN or inf")
-        if np.allclose(pts[0], pts[-1]):
-            pts = pts[:-1]
+        pts = _drop_repeated(pts)  # also drops a closing point equal to the first
+        if len(pts) < 3:
+            raise ProfileError(f"profile {name!r}: needs at least 3 distinct points, got {len(pts)}")
         extent = float(np.max(pts.max(axis=0) - pts.min(axis=0)))
         if extent > MAX_EXTENT_M:
             raise ProfileError(
@@ -46,6 +66,10 @@ class Profile:
             )
         if extent < MIN_EXTENT_M:
             raise ProfileError(f"profile {name!r} is only {extent * 1e3:.2f} mm across (minimum {MIN_EXTENT_M * 1e3:.0f} mm)")
+        # All points on one line: say so (shapely would call the flat ring self-intersecting).
+        centred = pts - pts.mean(axis=0)
+        if np.linalg.svd(centred, compute_uv=False)[1] <= 1e-9 * extent:
+            raise ProfileError(f"profile {name!r} encloses no area (all points lie on one line)")
         ring = LinearRing(pts)
         if not ring.is_simple:
             raise ProfileError(f"profile {name!r} is self-intersecting")
@@ -117,6 +141,19 @@ def _turn_cross(pts: NDArray[np.float64]) -> NDArray[np.float64]:
     return (pts[:, 0] - a[:, 0]) * (c[:, 1] - pts[:, 1]) - (pts[:, 1] - a[:, 1]) * (c[:, 0] - pts[:, 0])
 
 
+def _drop_repeated(pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Drop points equal to their predecessor (cyclically), which would make zero-length edges.
+
+    Without this, both copies of a doubled vertex look collinear and would be dropped together.
+    """
+    scale = max(float(np.max(np.abs(pts))), 1e-300)
+    step = np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)
+    keep = step > 1e-12 * scale
+    if not np.any(keep):
+        return pts[:1]
+    return pts[keep]
+
+
 def _drop_collinear(pts: NDArray[np.float64]) -> NDArray[np.float64]:
     scale = float(np.max(np.ptp(pts, axis=0))) ** 2
     keep = np.abs(_turn_cross(pts)) > _COLLINEAR_TOL * scale
@@ -138,10 +175,34 @@ def rectangle(name: str, width_m: float, depth_m: float) -> Profile:
     return Profile.from_outline(name, [[-w, -d], [w, -d], [w, d], [-w, d]])
 
 
-def equilateral_triangle(name: str, side_m: float) -> Profile:
+def equilateral_triangle(name: str, side_m: float, corner_radius_m: float = 0.0,
+                         corner_segments: int = 4) -> Profile:
+    """Triangle of the given side; corner_radius_m > 0 rounds the corners (tangent arcs)."""
     r = side_m / np.sqrt(3)
     t = np.deg2rad([90.0, 210.0, 330.0])
-    return Profile.from_outline(name, np.stack([r * np.cos(t), r * np.sin(t)], axis=1))
+    pts = np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
+    if corner_radius_m > 0:
+        pts = round_corners(pts, corner_radius_m, corner_segments)
+    return Profile.from_outline(name, pts)
+
+
+def round_corners(vertices: ArrayLike, radius_m: float, segments: int = 4) -> NDArray[np.float64]:
+    """Replace each corner of a convex CCW polygon by a tangent arc of radius_m (segments edges)."""
+    v = np.asarray(vertices, dtype=float)
+    out = []
+    for i in range(len(v)):
+        a, b, c = v[i - 1], v[i], v[(i + 1) % len(v)]
+        u0 = (b - a) / np.linalg.norm(b - a)
+        u1 = (c - b) / np.linalg.norm(c - b)
+        n0 = np.array([u0[1], -u0[0]])  # outward normals of the two edges meeting at b
+        n1 = np.array([u1[1], -u1[0]])
+        # Arc centre: radius_m inside both edges.
+        centre = np.linalg.solve(np.array([n0, n1]), np.array([n0 @ b - radius_m, n1 @ b - radius_m]))
+        t0, t1 = np.arctan2(n0[1], n0[0]), np.arctan2(n1[1], n1[0])
+        t1 = t1 + 2 * np.pi if t1 < t0 else t1
+        for t in np.linspace(t0, t1, segments + 1):
+            out.append(centre + radius_m * np.array([np.cos(t), np.sin(t)]))
+    return np.asarray(out)
 
 
 def pear(name: str, big_diameter_m: float, small_diameter_m: float, centre_distance_m: float,
@@ -167,7 +228,10 @@ PEG_PROFILES: dict[str, Profile] = {
     "small_circle": circle("small_circle", 0.030),
     "large_circle": circle("large_circle", 0.045),
     "pear": pear("pear", 0.036, 0.020, 0.022),
-    "triangle": equilateral_triangle("triangle", 0.045),
+    # Corners rounded to 1 mm like a printed part: with perfectly sharp 60-degree corners a
+    # tilted peg wedges its corner in the hole's V (friction there acts as mu / sin 30 = 0.8)
+    # and stays jammed with ~0.1 mm penetration and ~150 N internal force under a 10 N push.
+    "triangle": equilateral_triangle("triangle", 0.045, corner_radius_m=0.001),
     "rectangle": rectangle("rectangle", 0.050, 0.030),
 }
 

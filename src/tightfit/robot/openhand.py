@@ -178,7 +178,7 @@ def contact_command(width_m: float, i: int = THUMB) -> float:
     return 0.5 * (lo + hi)
 
 
-def grasp_command(width_m: float, squeeze_rad: float = GRASP_SQUEEZE_RAD) -> NDArray[np.float64]:
+def grasp_command(width_m: float, squeeze_rad: float | None = None) -> NDArray[np.float64]:
     """Actuator angles (rad) for a fingertip grasp of an object width_m wide along palm x.
 
     The hand is sensorless, so a grasp is a commanded position: the angle at which each free
@@ -187,6 +187,8 @@ def grasp_command(width_m: float, squeeze_rad: float = GRASP_SQUEEZE_RAD) -> NDA
     """
     if not (GRASP_WIDTH_RANGE_M[0] <= width_m <= GRASP_WIDTH_RANGE_M[1]):
         raise ValueError(f"grasp width {width_m} m outside {GRASP_WIDTH_RANGE_M} m (metres expected)")
+    if squeeze_rad is None:
+        squeeze_rad = GRASP_SQUEEZE_RAD
     a = np.array([contact_command(width_m, i) for i in range(N_FINGERS)]) + squeeze_rad
     return np.clip(a, *ACTUATOR_RANGE_RAD)
 

@@ -23,12 +23,25 @@ HOLE_WALL_THICKNESS_M = 0.010
 HOLE_FLOOR_THICKNESS_M = 0.010
 PEG_DENSITY_KG_M3 = 700.0  # 3-D printed PLA at partial infill (choice)
 PEG_FRICTION = 0.4  # PLA on PLA (choice)
+# Contact impedance for peg, walls and floor: stiffer than physics.stiffen_geom's (0.95, 0.99).
+# A peg pressed against a wall by 10 N penetrates by about (1 - d) * a0 / (d^2 k n) with a0 the
+# free acceleration (~130-290 m/s^2 for these pegs), k = 1 / (0.004 s)^2 and n contact points:
+# with d = 0.95-0.99 a triangle or rectangle (2-4 points) sank 0.06-0.09 mm into a wall and
+# 0.03-0.06 mm into the floor; with d = 0.99-0.999 it is 0.01-0.03 mm. Stiffer still
+# (0.995/0.998) made tilted pegs jam harder after small impacts, so this is the middle ground.
+# solref stays physics.CONTACT_SOLREF: 4 ms is already the 2-timestep floor MuJoCo enforces.
+PEG_HOLE_SOLIMP = (0.98, 0.995, 0.0002, 0.5, 2.0)
+HOLE_WALLS_MASS_KG = 0.2  # shared by all wall boxes, so the block's mass does not depend on the edge count
+HOLE_FLOOR_MASS_KG = 0.3
 # Compliant mount ("box-mounted hole"): the hole block rides on springs in x, y and yaw.
 COMPLIANT_MOUNT_STIFFNESS_N_M = 2000.0
 COMPLIANT_MOUNT_DAMPING_NS_M = 20.0
 COMPLIANT_MOUNT_YAW_STIFFNESS_NM_RAD = 5.0
 COMPLIANT_MOUNT_YAW_DAMPING_NMS_RAD = 0.05
 COMPLIANT_MOUNT_RANGE_M = 0.01
+# The compliant block's floor stops this far above its nominal underside: the springs carry it,
+# and a floor resting on the table would add table friction that holds it off centre.
+COMPLIANT_FLOOR_LIFT_M = 0.001
 
 PEG_COLOURS = {
     "small_circle": (0.85, 0.25, 0.2, 1.0),
@@ -56,6 +69,8 @@ class PegSpec:
     def __post_init__(self) -> None:
         if not (0.01 <= self.height_m <= 0.3):
             raise GeometryError(f"peg height {self.height_m} m outside 0.01-0.3 m (metres expected)")
+        if not (50.0 <= self.density_kg_m3 <= 20000.0):
+            raise GeometryError(f"peg density {self.density_kg_m3} kg/m^3 outside 50-20000 (kg/m^3 expected)")
 
 
 @dataclass(frozen=True)
@@ -73,8 +88,13 @@ class HoleSpec:
             raise GeometryError(f"hole clearance must be > 0 m, got {self.clearance_m}")
         if self.clearance_m > 0.005:
             raise GeometryError(f"hole clearance {self.clearance_m} m is over 5 mm: metres expected")
-        if self.depth_m < 0.02:
+        # `not (x >= lo)` also catches NaN.
+        if not (self.depth_m >= 0.02):
             raise GeometryError(f"hole depth {self.depth_m} m is under the 20 mm minimum")
+        if self.depth_m > 0.3:
+            raise GeometryError(f"hole depth {self.depth_m} m is over 0.3 m: metres expected")
+        if not (0.001 <= self.wall_thickness_m <= 0.1):
+            raise GeometryError(f"hole wall thickness {self.wall_thickness_m} m outside 1-100 mm")
         if self.mount not in ("rigid", "compliant"):
             raise GeometryError(f"unknown hole mount {self.mount!r}; use 'rigid' or 'compliant'")
 
@@ -134,10 +154,12 @@ def add_peg(spec: mujoco.MjSpec, peg: PegSpec, name: str, pos_m=(0.0, 0.0, 0.0),
     body = spec.worldbody.add_body(name=name, pos=list(pos_m), quat=list(quat))
     if free:
         body.add_freejoint(name=f"{name}_free")
+    # MuJoCo recentres a mesh on its centre of mass and principal axes and moves the geom frame
+    # to match, so the body frame stays at the bottom-face centroid (checked by the tests).
     geom = body.add_geom(name=f"{name}_geom", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
                          material=mat.name, density=peg.density_kg_m3,
                          friction=[PEG_FRICTION, 0.005, 0.0001])
-    stiffen_geom(geom)
+    _stiffen(geom)
     return body
 
 
@@ -156,6 +178,7 @@ def add_hole(spec: mujoco.MjSpec, hole: HoleSpec, name: str, pos_m=(0.0, 0.0, 0.
     t = hole.wall_thickness_m
     inner = hole.profile.offset(wall_offset_m(hole.profile, hole.clearance_m))
     normals = hole.profile.edge_normals
+    wall_mass = HOLE_WALLS_MASS_KG / len(normals)
     for i, n in enumerate(normals):
         p0, p1 = inner[i], inner[(i + 1) % len(inner)]
         tangent = (p1 - p0) / np.linalg.norm(p1 - p0)
@@ -166,14 +189,22 @@ def add_hole(spec: mujoco.MjSpec, hole: HoleSpec, name: str, pos_m=(0.0, 0.0, 0.
                           size=[half_len, t / 2, hole.depth_m / 2],
                           pos=[centre[0], centre[1], hole.depth_m / 2],
                           quat=[np.cos(ang / 2), 0.0, 0.0, np.sin(ang / 2)],
-                          rgba=list(HOLE_RGBA), friction=[PEG_FRICTION, 0.005, 0.0001], mass=0.01)
-        stiffen_geom(g)
+                          rgba=list(HOLE_RGBA), friction=[PEG_FRICTION, 0.005, 0.0001], mass=wall_mass)
+        _stiffen(g)
     reach = float(np.max(np.linalg.norm(inner, axis=1))) + 2 * t
+    floor_t = HOLE_FLOOR_THICKNESS_M - (COMPLIANT_FLOOR_LIFT_M if hole.mount == "compliant" else 0.0)
     floor = body.add_geom(name=f"{name}_floor", type=mujoco.mjtGeom.mjGEOM_BOX,
-                          size=[reach, reach, HOLE_FLOOR_THICKNESS_M / 2],
-                          pos=[0.0, 0.0, -HOLE_FLOOR_THICKNESS_M / 2], rgba=list(HOLE_RGBA), mass=0.2)
-    stiffen_geom(floor)
+                          size=[reach, reach, floor_t / 2], pos=[0.0, 0.0, -floor_t / 2],
+                          rgba=list(HOLE_RGBA), friction=[PEG_FRICTION, 0.005, 0.0001],
+                          mass=HOLE_FLOOR_MASS_KG)
+    _stiffen(floor)
     return body
+
+
+def _stiffen(geom: mujoco.MjsGeom) -> None:
+    """Shared stiff solref from physics, plus the stiffer impedance pegs and holes need."""
+    stiffen_geom(geom)
+    geom.solimp = list(PEG_HOLE_SOLIMP)
 
 
 def wall_offset_m(profile: Profile, clearance_m: float) -> float:
@@ -244,7 +275,8 @@ def measure_clearance_m(model: mujoco.MjModel, hole_name: str, peg_name: str) ->
     """Hole width minus peg width, the smallest over the wall normals, from the compiled model."""
     hole = hole_inner_polygon(model, hole_name)
     peg = peg_hull_vertices(model, peg_name)[:, :2]
-    # Centre the outlines on their centroids: clearance does not depend on where the peg sits.
+    # Widths (extent along a direction) do not depend on where the peg sits, only on its yaw,
+    # which both outlines share here since each is taken in its own body frame.
     best = np.inf
     for k in range(len(hole)):
         e = hole[(k + 1) % len(hole)] - hole[k]
@@ -256,5 +288,6 @@ def measure_clearance_m(model: mujoco.MjModel, hole_name: str, peg_name: str) ->
 
 
 def measure_hole_depth_m(model: mujoco.MjModel, hole_name: str) -> float:
+    """Height of the hole's walls above its floor, from the compiled model."""
     gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{hole_name}_wall0")
     return float(2 * model.geom_size[gid][2])
