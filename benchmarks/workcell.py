@@ -1,0 +1,90 @@
+"""Workcell benchmark: physics real-time factor, RGB-D render time, arm error, clearances.
+
+Run: `make bench` or `.venv/bin/python benchmarks/workcell.py`. Writes
+benchmarks/results/workcell.json. Targets (issue 2): physics >= 10x real time on one core with
+the arm, the hand and a held peg in the hole touching its walls; <= 12 ms per 640x480 RGB-D
+frame; arm error median 0.8-1.6 cm, max 2-3 cm over 50 targets.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, os.path.dirname(__file__))
+
+import numpy as np  # noqa: E402
+
+from _common import write_result  # noqa: E402
+from tightfit.geometry.profiles import PEG_PROFILES  # noqa: E402
+from tightfit.sim.arm import measure_arm_error  # noqa: E402
+from tightfit.sim.camera import measure_render_ms  # noqa: E402
+from tightfit.sim.objects import measure_clearance_m, measure_wall_penetration_m  # noqa: E402
+from tightfit.sim.scripted import scripted_grasp  # noqa: E402
+from tightfit.sim.workcell import Workcell, WorkcellConfig  # noqa: E402
+
+PHYSICS_SECONDS = 5.0
+
+
+def physics_rtf(peg: str = "large_circle") -> dict:
+    """Real-time factor with the hand holding the peg inside its hole, pressed against a wall."""
+    wc = Workcell(WorkcellConfig(peg=peg, peg_in_hole=True, seed=0))
+    mover, at, R = scripted_grasp(wc)
+    mover.move_to(at + [0.004, 0.0, -0.002], R, duration_s=0.5, n=1)  # lean on a wall
+    gt = wc.ground_truth()
+    t0 = time.perf_counter()
+    wc.step_for(PHYSICS_SECONDS)
+    wall = time.perf_counter() - t0
+    contacts = [c for c in gt.contacts_of(wc.peg_name) if "_wall" in c[1]]
+    fingers = [c for c in gt.contacts_of(wc.peg_name) if c[1].startswith("hand/")]
+    wc.close()
+    return {"timestep_s": float(wc.model.opt.timestep), "real_time_factor": round(PHYSICS_SECONDS / wall, 2),
+            "scene": f"arm+hand+{peg} held in its hole", "wall_contacts_at_end": len(contacts),
+            "finger_contacts_at_end": len(fingers), "peg_depth_in_hole_mm": round(gt.insertion_depth_m() * 1e3, 2)}
+
+
+def main() -> None:
+    result: dict = {}
+    print("physics ...", flush=True)
+    result["physics"] = physics_rtf()
+    print(result["physics"], flush=True)
+
+    print("render ...", flush=True)
+    wc = Workcell(WorkcellConfig(seed=0))
+    render_ms = measure_render_ms(wc.model, "workcell_cam", n=60, data=wc.data)
+    t0 = time.perf_counter()
+    for k in range(30):  # full frames with the sensor noise model, one per 30 Hz tick
+        wc.step_for(1 / 30)
+        wc.camera.latest_frame()
+    noisy_ms = (time.perf_counter() - t0) / 30 * 1e3
+    wc.close()
+    result["render"] = {"rgbd_640x480_ms": round(render_ms, 2), "rgbd_with_noise_and_physics_ms": round(noisy_ms, 2)}
+    print(result["render"], flush=True)
+
+    print("arm error ...", flush=True)
+    arm = measure_arm_error(seed=0, n_targets=50)
+    result["arm_error_cm"] = {"median": round(arm["median_cm"], 3), "max": round(arm["max_cm"], 3),
+                              "n_targets": len(arm["errors_cm"]), "seed": 0}
+    per_seed = {}
+    for seed in range(1, 5):
+        a = measure_arm_error(seed=seed, n_targets=50)
+        per_seed[str(seed)] = {"median": round(a["median_cm"], 3), "max": round(a["max_cm"], 3)}
+    result["arm_error_cm"]["other_seeds"] = per_seed
+    print(result["arm_error_cm"], flush=True)
+
+    print("clearance and penetration ...", flush=True)
+    result["clearance_mm"] = {}
+    for name in PEG_PROFILES:
+        wc = Workcell(WorkcellConfig(peg=name, seed=0))
+        result["clearance_mm"][name] = round(measure_clearance_m(wc.model, wc.hole_name, wc.peg_name) * 1e3, 5)
+        wc.close()
+    pen = {name: round(measure_wall_penetration_m(name, side_force_n=10.0) * 1e3, 4) for name in PEG_PROFILES}
+    result["wall_penetration_mm_at_10N"] = max(pen.values())
+    result["wall_penetration_mm_at_10N_per_peg"] = pen
+    path = write_result("workcell", result)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
