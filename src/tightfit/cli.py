@@ -32,8 +32,8 @@ def describe(
     from tightfit.sim.describe import describe_workcell
     from tightfit.sim.workcell import WorkcellConfig
 
-    profile = _load_profile(outline, object)
     try:
+        profile = _load_profile(outline, object)
         cfg = WorkcellConfig(peg=object, profile=profile, clearance_m=clearance_mm * 1e-3)
         facts = describe_workcell(cfg)
     except ValueError as err:  # ProfileError, GeometryError: say what is wrong, no traceback

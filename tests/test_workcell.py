@@ -1,0 +1,105 @@
+"""The assembled workcell: builds for every peg, is deterministic, exposes the right facts."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from tightfit.cli import app
+from tightfit.geometry.profiles import PEG_PROFILES, Profile
+from tightfit.robot.interfaces import Arm, Camera, Clock, Hand
+from tightfit.sim.objects import measure_clearance_m
+from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+
+@pytest.mark.parametrize("peg", list(PEG_PROFILES))
+def test_every_peg_builds_steps_and_renders(peg: str) -> None:
+    wc = Workcell(WorkcellConfig(peg=peg, seed=1))
+    gt = wc.ground_truth()
+    z0 = gt.T_world_peg()[2, 3]
+    wc.step_for(0.3)
+    assert np.all(np.isfinite(wc.data.qpos))
+    # The peg stands on the table: neither sinks nor jumps, stays upright.
+    assert abs(gt.T_world_peg()[2, 3] - z0) < 1e-3
+    assert gt.T_world_peg()[2, 2] > np.cos(np.radians(1.0))
+    frame = wc.camera.latest_frame()
+    assert frame.rgb.shape == (480, 640, 3) and frame.depth_m.shape == (480, 640)
+    assert 0.3 < np.median(frame.depth_m[frame.depth_m > 0]) < 1.5
+    assert abs(measure_clearance_m(wc.model, wc.hole_name, wc.peg_name) - 0.25e-3) < 1e-6
+    wc.close()
+
+
+def test_robot_interfaces_are_the_abstract_ones() -> None:
+    wc = Workcell(WorkcellConfig(seed=0))
+    r = wc.robot
+    assert isinstance(r.arm, Arm) and isinstance(r.hand, Hand)
+    assert isinstance(r.camera, Camera) and isinstance(r.clock, Clock)
+    # The controller's model of the arm is the nominal one, which differs from the simulated arm.
+    q = r.arm.joint_positions()
+    p_nominal = r.arm.nominal_model().fk(q)[:3, 3]
+    p_true = wc.arm.true_flange_pose()[:3, 3]
+    assert np.linalg.norm(p_nominal - p_true) > 1e-3
+    wc.close()
+
+
+def _run_script(seed: int) -> np.ndarray:
+    wc = Workcell(WorkcellConfig(seed=seed))
+    q = wc.robot.arm.joint_positions()
+    wc.robot.arm.execute(np.array([q + 0.1]), duration_s=0.5, settle_s=0.1)
+    wc.robot.hand.set_actuators(np.full(3, 0.5), 0.3)
+    state = np.concatenate([wc.data.qpos, wc.camera.latest_frame().depth_m.ravel()[::97]])
+    wc.close()
+    return state
+
+
+def test_same_seed_same_trial_other_seed_other_trial() -> None:
+    a, b, c = _run_script(4), _run_script(4), _run_script(5)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a[: len(a) // 2], c[: len(a) // 2])
+
+
+def test_object_poses_drawn_from_seed_in_reach() -> None:
+    from tightfit.sim.workcell import HOLE_REGION_M, PEG_REGION_M, _sample_poses
+
+    seen = set()
+    for s in range(20):
+        peg, hole = _sample_poses(WorkcellConfig(seed=s))
+        seen.add(round(peg[0], 6))
+        for (x, y, _), ((x0, x1), (y0, y1)) in ((peg, PEG_REGION_M), (hole, HOLE_REGION_M)):
+            assert x0 <= x <= x1 and y0 <= y <= y1
+        assert np.hypot(peg[0] - hole[0], peg[1] - hole[1]) > 0.1
+    assert len(seen) == 20
+
+
+def test_user_outline_and_other_clearance() -> None:
+    hexagon = Profile.from_outline("hexagon", [[0.02 * np.cos(t), 0.02 * np.sin(t)]
+                                              for t in np.linspace(0, 2 * np.pi, 6, endpoint=False)])
+    wc = Workcell(WorkcellConfig(profile=hexagon, clearance_m=0.1e-3, hole_mount="compliant"))
+    assert wc.peg_name == "hexagon"
+    assert abs(measure_clearance_m(wc.model, wc.hole_name, wc.peg_name) - 0.1e-3) < 1e-6
+    wc.step_for(0.2)
+    assert np.all(np.isfinite(wc.data.qpos))
+    wc.close()
+
+
+def test_describe_json_reports_measured_facts() -> None:
+    result = CliRunner().invoke(app, ["describe", "--object", "pear", "--json"])
+    assert result.exit_code == 0, result.output
+    facts = json.loads(result.output)
+    assert facts["object"] == "pear"
+    assert abs(facts["clearance_mm"] - 0.25) < 1e-3
+    assert facts["hole_depth_mm"] >= 20
+    assert facts["camera"]["width"] == 640 and abs(facts["camera"]["hfov_deg"] - 65) < 0.1
+    assert 0.5 <= facts["camera"]["distance_to_hole_m"] <= 0.8
+    assert facts["hand"]["r_p_m"] > 0 and facts["peg"]["mass_g"] > 10
+
+
+def test_describe_refuses_bad_input(tmp_path) -> None:
+    outline = tmp_path / "big.json"
+    outline.write_text(json.dumps([[0, 0], [45, 0], [45, 30], [0, 30]]))  # millimetres by mistake
+    result = CliRunner().invoke(app, ["describe", "--outline", str(outline)])
+    assert result.exit_code == 2 and "millimetres" in result.output
+    result = CliRunner().invoke(app, ["describe", "--clearance-mm", "0"])
+    assert result.exit_code == 2 and "clearance" in result.output
