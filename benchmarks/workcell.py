@@ -20,7 +20,8 @@ from _common import write_result  # noqa: E402
 from tightfit.geometry.profiles import PEG_PROFILES  # noqa: E402
 from tightfit.sim.arm import measure_arm_error  # noqa: E402
 from tightfit.sim.camera import measure_render_ms  # noqa: E402
-from tightfit.sim.objects import measure_clearance_m, measure_wall_penetration_m  # noqa: E402
+from tightfit.sim.hole_physics import measure_wall_penetration_m
+from tightfit.sim.objects import measure_clearance_m  # noqa: E402
 from tightfit.sim.scripted import scripted_grasp  # noqa: E402
 from tightfit.sim.workcell import Workcell, WorkcellConfig  # noqa: E402
 

@@ -9,7 +9,7 @@ import pytest
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "tightfit"
 
 
-def _imports(path: pathlib.Path) -> list[str]:
+def _imports(path: pathlib.Path, root: pathlib.Path = SRC.parent) -> list[str]:
     tree = ast.parse(path.read_text())
     names: list[str] = []
     for node in ast.walk(tree):
@@ -17,7 +17,7 @@ def _imports(path: pathlib.Path) -> list[str]:
             names += [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:  # relative import: resolve against the package path
-                pkg = path.relative_to(SRC.parent).with_suffix("").parts[: -node.level]
+                pkg = path.relative_to(root).with_suffix("").parts[: -node.level]
                 names.append(".".join(pkg + ((node.module,) if node.module else ())))
             else:
                 names.append(node.module or "")
@@ -36,10 +36,7 @@ def test_package_does_not_import_the_simulator(package: str) -> None:
 
 def test_checker_catches_a_sim_import(tmp_path: pathlib.Path) -> None:
     # The check above must be able to fail: feed it a file that imports the simulator.
-    fake = SRC / "control" / "_boundary_probe.py"
-    fake.write_text("from tightfit.sim import workcell\nfrom ..sim import objects\n")
-    try:
-        names = _imports(fake)
-    finally:
-        fake.unlink()
-    assert "tightfit.sim" in names and "tightfit.sim.objects" in names
+    fake = tmp_path / "tightfit" / "control" / "probe.py"
+    fake.parent.mkdir(parents=True)
+    fake.write_text("from tightfit.sim import workcell\nfrom ..sim.objects import add_peg\nimport os\n")
+    assert _imports(fake, root=tmp_path) == ["tightfit.sim", "tightfit.sim.objects", "os"]

@@ -33,11 +33,17 @@ from tightfit.sim.objects import (
     measure_hole_depth_m,
     peg_hull_vertices,
 )
+from tightfit.sim.hole_physics import (
+    MAX_WALL_PENETRATION_M,
+    PushResult,
+    max_penetration_m as _max_penetration_m,
+    peg_in_hole as _peg_in_hole,
+    push_against_wall as _push_against_wall,
+)
 from tightfit.sim.physics import apply_default_options
 
 PEGS = list(PEG_PROFILES)
 PUSH_N = 10.0
-MAX_WALL_PENETRATION_M = 0.05e-3
 
 
 # --- scenes -------------------------------------------------------------------------------------
@@ -52,59 +58,8 @@ def _spec(with_table: bool = True) -> mujoco.MjSpec:
     return spec
 
 
-def _peg_in_hole(name: str, mount: str = "rigid") -> tuple[mujoco.MjModel, mujoco.MjData]:
-    """A free peg standing on the floor of its hole (the hole frame is the seated peg frame)."""
-    prof = PEG_PROFILES[name]
-    spec = _spec()
-    add_hole(spec, HoleSpec(prof, mount=mount), "hole", pos_m=(0.0, 0.0, HOLE_FLOOR_THICKNESS_M))
-    add_peg(spec, PegSpec(prof), "peg", pos_m=(0.0, 0.0, HOLE_FLOOR_THICKNESS_M))
-    model = spec.compile()
-    return model, mujoco.MjData(model)
-
-
 def _steps(model: mujoco.MjModel, seconds: float) -> int:
     return int(round(seconds / model.opt.timestep))
-
-
-def _max_penetration_m(data: mujoco.MjData) -> float:
-    return max([-c.dist for c in data.contact[: data.ncon]] + [0.0])
-
-
-@dataclass
-class PushResult:
-    penetration_m: float  # deepest contact over the last 0.2 s of the hold
-    wall_force_n: float  # sum of wall contact normal forces at the end
-    peg_z_m: float  # peg bottom above the hole floor at the end
-
-
-def _push_against_wall(name: str, angle_deg: float, force_n: float = PUSH_N, ramp_s: float = 0.05,
-                       hold_s: float = 0.5) -> PushResult:
-    """Settle a seated peg, then push its centre of mass sideways with force_n.
-
-    The force rises over ramp_s, as a hand or arm would load it: applied as a step, the peg
-    (35-80 g, so 130-290 m/s^2) moves ~v*dt into the wall in the step it arrives, and a tilted
-    peg can stay wedged at that depth (see the report in the module of objects.py).
-    """
-    model, data = _peg_in_hole(name)
-    peg = model.body("peg").id
-    for _ in range(_steps(model, 0.2)):
-        mujoco.mj_step(model, data)
-    direction = np.array([np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg)), 0.0])
-    n_ramp, n_hold = _steps(model, ramp_s), _steps(model, hold_s)
-    deepest = 0.0
-    for k in range(n_ramp + n_hold):
-        data.xfrc_applied[peg, :3] = force_n * min(1.0, k / max(n_ramp, 1)) * direction
-        mujoco.mj_step(model, data)
-        if k >= n_ramp + n_hold - _steps(model, 0.2):
-            deepest = max(deepest, _max_penetration_m(data))
-    wall_force = 0.0
-    f = np.zeros(6)
-    for i in range(data.ncon):
-        g = data.contact[i].geom
-        if any(model.geom(int(x)).name.startswith("hole_wall") for x in g):
-            mujoco.mj_contactForce(model, data, i, f)
-            wall_force += f[0]
-    return PushResult(deepest, wall_force, float(data.xpos[peg][2] - HOLE_FLOOR_THICKNESS_M))
 
 
 @dataclass
@@ -313,8 +268,8 @@ def test_user_profile_builds() -> None:
 
 
 # --- physics: wall penetration under a side load ----------------------------------------------
-# Seen (0.05 s ramp, 12 directions): small circle 0.008 mm, large circle 0.005 mm, pear 0.018 mm,
-# triangle 0.027 mm, rectangle 0.029 mm. The triangle and rectangle make the fewest contact
+# Seen (0.05 s ramp, 12 directions): small circle 0.012 mm, large circle 0.008 mm, pear 0.012 mm,
+# triangle 0.025 mm, rectangle 0.032 mm. The triangle and rectangle make the fewest contact
 # points, hence the deepest; with physics.stiffen_geom's impedance alone they reached 0.05-0.09 mm.
 @pytest.mark.parametrize("name", PEGS)
 def test_wall_penetration_under_10n_side_load(name: str) -> None:
@@ -323,8 +278,9 @@ def test_wall_penetration_under_10n_side_load(name: str) -> None:
         r = _push_against_wall(name, angle_deg)
         assert r.wall_force_n > 0.8 * PUSH_N, f"{name} at {angle_deg} deg: the peg must press on the walls"
         assert r.penetration_m < MAX_WALL_PENETRATION_M, f"{name} at {angle_deg} deg: {r.penetration_m * 1e3:.4f} mm"
-        # A pushed peg tilts in the clearance (its bottom lifts ~0.3 mm) but must not climb out.
-        assert r.peg_z_m < 1e-3, f"{name} at {angle_deg} deg: climbed to {r.peg_z_m * 1e3:.2f} mm"
+        # A pushed peg tilts in the clearance (its bottom centre lifts 0.2-0.5 mm) but must not
+        # rattle its way up the walls.
+        assert r.max_peg_z_m < 1e-3, f"{name} at {angle_deg} deg: climbed to {r.max_peg_z_m * 1e3:.2f} mm"
         worst = max(worst, r.penetration_m)
     print(f"\n{name}: deepest penetration at {PUSH_N:.0f} N = {worst * 1e3:.4f} mm")
 
@@ -337,12 +293,27 @@ def test_wall_penetration_other_load_rates(name: str) -> None:
         for angle_deg in range(0, 360, 15):
             r = _push_against_wall(name, angle_deg, ramp_s=ramp_s)
             assert r.penetration_m < MAX_WALL_PENETRATION_M, (ramp_s, angle_deg, r.penetration_m)
-            assert r.peg_z_m < 1e-3, (ramp_s, angle_deg, r.peg_z_m)
+            assert r.max_peg_z_m < 1e-3, (ramp_s, angle_deg, r.max_peg_z_m)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", PEGS)
+def test_wall_penetration_step_load(name: str) -> None:
+    """10 N applied at once: harsher than any arm, a known weak spot at 2 ms steps.
+
+    Seen: settled penetration 0.008-0.051 mm (rectangle worst), and while the peg rattles
+    between opposite walls it rises up to 1.3 mm before settling back. These looser bounds
+    guard against the 10 mm climbs and 10^4 N forces that stiffer contact settings gave.
+    """
+    for angle_deg in range(0, 360, 15):
+        r = _push_against_wall(name, angle_deg, ramp_s=0.0)
+        assert r.penetration_m < 2 * MAX_WALL_PENETRATION_M, (angle_deg, r.penetration_m)
+        assert r.max_peg_z_m < 2e-3, (angle_deg, r.max_peg_z_m)
 
 
 # --- physics: straight-down insertion seats when aligned, jams on the rim when 1 mm off ---------
-# Seen: aligned pegs end 0.011-0.024 mm into the floor; 1 mm off they stay on the rim, at most
-# 0.012 mm below it at the end and 0.05 mm below it during the landing.
+# Seen: aligned pegs end 0.009-0.019 mm into the floor; 1 mm off they stay on the rim, at most
+# 0.009 mm below it at the end and 0.052 mm below it during the landing.
 @pytest.mark.parametrize("name", PEGS)
 def test_aligned_peg_seats_and_off_centre_peg_stays_on_the_rim(name: str) -> None:
     r = _insert_on_carriage(name, (0.0, 0.0))

@@ -228,9 +228,10 @@ PEG_PROFILES: dict[str, Profile] = {
     "small_circle": circle("small_circle", 0.030),
     "large_circle": circle("large_circle", 0.045),
     "pear": pear("pear", 0.036, 0.020, 0.022),
-    # Corners rounded to 1 mm like a printed part: with perfectly sharp 60-degree corners a
-    # tilted peg wedges its corner in the hole's V (friction there acts as mu / sin 30 = 0.8)
-    # and stays jammed with ~0.1 mm penetration and ~150 N internal force under a 10 N push.
+    # Corners rounded to 1 mm, as a printed part's are. With perfectly sharp 60-degree corners a
+    # peg tipped by a side push wedges its bottom corner in the hole's V (friction there acts
+    # like mu / sin 30 = 0.8) and stays jammed: pushed at 10 N against a face it held 53 N of
+    # contact force and 0.052 mm penetration (0.1 mm with stiffer contacts); rounded: 24 N, 0.020 mm.
     "triangle": equilateral_triangle("triangle", 0.045, corner_radius_m=0.001),
     "rectangle": rectangle("rectangle", 0.050, 0.030),
 }

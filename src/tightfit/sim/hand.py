@@ -27,10 +27,19 @@ LINK_RGBA = (0.15, 0.15, 0.15, 1.0)
 TIP_RGBA = (0.9, 0.45, 0.1, 1.0)
 LINK_FRICTION = (0.5, 0.005, 0.0001)  # 3-D printed links: only the pads are meant to grip
 FINGERTIP_CONDIM = 4  # soft-finger pads: torsional friction steadies the object about the normals
+JOINT_LIMIT_SOLREF = (0.004, 1.0)  # joint stops: time constant (>= 2 steps), damping ratio
 
 
 def _yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
+
+
+def _finger_base_quat(yaw: float) -> list[float]:
+    """Finger frame yawed about palm z, then the proximal link leaned outward by the splay."""
+    q = np.zeros(4)
+    tilt = np.array([np.cos(-oh.PROXIMAL_SPLAY_RAD / 2), 0.0, np.sin(-oh.PROXIMAL_SPLAY_RAD / 2), 0.0])
+    mujoco.mju_mulQuat(q, np.asarray(_yaw_quat(yaw)), tilt)
+    return q.tolist()
 
 
 def joint_names(prefix: str = "hand/") -> list[str]:
@@ -72,7 +81,7 @@ def add_hand(parent: mujoco.MjsBody, prefix: str = "hand/") -> dict:
                       size=[0.008, 0.011, oh.KNUCKLE_HEIGHT_M / 2],
                       pos=[base[0], base[1], oh.KNUCKLE_HEIGHT_M / 2], quat=_yaw_quat(yaw),
                       contype=0, conaffinity=0, mass=0.0, rgba=list(PALM_RGBA))
-        prox = palm.add_body(name=f"f{i}_proximal", pos=base.tolist(), quat=_yaw_quat(yaw))
+        prox = palm.add_body(name=f"f{i}_proximal", pos=base.tolist(), quat=_finger_base_quat(yaw))
         _add_finger_joint(prox, f"f{i}_prox", oh.K_P_NM_RAD, oh.Q_P_REST_RAD, oh.Q_P_RANGE_RAD)
         g = prox.add_geom(name=f"f{i}_prox_link", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                           fromto=[0.0, 0.0, 0.0, 0.0, 0.0, oh.PROXIMAL_LENGTH_M],
@@ -133,7 +142,10 @@ def _add_finger_joint(body: mujoco.MjsBody, name: str, stiffness: float, rest: f
     body.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0],
                    stiffness=stiffness, springref=rest, damping=oh.JOINT_DAMPING_NMS_RAD,
                    armature=oh.JOINT_ARMATURE_KG_M2, range=list(limits),
-                   limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+                   limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                   # Hard stops: the default (0.02 s) limit lets the full tendon pull push the
+                   # light distal link ~0.05 rad through its stop.
+                   solref_limit=list(JOINT_LIMIT_SOLREF))
 
 
 class SimHand(Hand):

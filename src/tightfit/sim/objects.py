@@ -23,14 +23,21 @@ HOLE_WALL_THICKNESS_M = 0.010
 HOLE_FLOOR_THICKNESS_M = 0.010
 PEG_DENSITY_KG_M3 = 700.0  # 3-D printed PLA at partial infill (choice)
 PEG_FRICTION = 0.4  # PLA on PLA (choice)
-# Contact impedance for peg, walls and floor: stiffer than physics.stiffen_geom's (0.95, 0.99).
-# A peg pressed against a wall by 10 N penetrates by about (1 - d) * a0 / (d^2 k n) with a0 the
-# free acceleration (~130-290 m/s^2 for these pegs), k = 1 / (0.004 s)^2 and n contact points:
-# with d = 0.95-0.99 a triangle or rectangle (2-4 points) sank 0.06-0.09 mm into a wall and
-# 0.03-0.06 mm into the floor; with d = 0.99-0.999 it is 0.01-0.03 mm. Stiffer still
-# (0.995/0.998) made tilted pegs jam harder after small impacts, so this is the middle ground.
-# solref stays physics.CONTACT_SOLREF: 4 ms is already the 2-timestep floor MuJoCo enforces.
-PEG_HOLE_SOLIMP = (0.98, 0.995, 0.0002, 0.5, 2.0)
+# Contact parameters for peg, walls and floor, tuned on the tests in tests/test_objects.py (10 N
+# side push on a seated peg, 12-24 directions, step and ramped loads, 2 ms implicitfast).
+# A contact's static penetration is about (1 - d) a0 / (d^2 k n), a0 = free acceleration
+# (130-290 m/s^2 for these 35-80 g pegs at 10 N), k = 1 / (tc dampratio)^2, n = contact points.
+# - physics.stiffen_geom alone (d 0.95-0.99, dampratio 1): the triangle and rectangle, with 2-4
+#   points per face, sank 0.05-0.09 mm into a wall and 0.03-0.06 mm into the floor.
+# - d 0.99-0.999 with dampratio 1: 0.01-0.03 mm, but a peg tipping against the rim rebounded
+#   off the spring term, rattled between opposite walls and climbed up to 10 mm out of the hole
+#   (contact forces of 10^4 N); d up to 0.9995 made it worse.
+# - d 0.993-0.998 with dampratio 1.5: the spring (k) is 2.25x softer, so less rebound; the higher
+#   impedance makes up the static stiffness. Ramped loads: 0.007-0.035 mm; step loads: up to
+#   0.051 mm and the peg rises at most ~1.3 mm while it rattles, then settles.
+# The time constant stays at 4 ms: MuJoCo clamps it to at least two 2 ms steps anyway.
+PEG_HOLE_SOLREF = (0.004, 1.5)
+PEG_HOLE_SOLIMP = (0.993, 0.998, 0.0002, 0.5, 2.0)
 HOLE_WALLS_MASS_KG = 0.2  # shared by all wall boxes, so the block's mass does not depend on the edge count
 HOLE_FLOOR_MASS_KG = 0.3
 # Compliant mount ("box-mounted hole"): the hole block rides on springs in x, y and yaw.
@@ -202,8 +209,13 @@ def add_hole(spec: mujoco.MjSpec, hole: HoleSpec, name: str, pos_m=(0.0, 0.0, 0.
 
 
 def _stiffen(geom: mujoco.MjsGeom) -> None:
-    """Shared stiff solref from physics, plus the stiffer impedance pegs and holes need."""
+    """The contact parameters pegs and holes need (stiffer than physics.stiffen_geom's).
+
+    MuJoCo averages solref/solimp of the two geoms in a contact, so a peg touching a
+    fingertip or the table gets a mix of these and the other geom's values.
+    """
     stiffen_geom(geom)
+    geom.solref = list(PEG_HOLE_SOLREF)
     geom.solimp = list(PEG_HOLE_SOLIMP)
 
 
