@@ -199,6 +199,12 @@ def test_model_has_only_tendon_actuators_and_no_sensors():
     assert oh.HAND_MASS_KG == pytest.approx(0.6, abs=0.01)
     # Palm/proximal contacts are excluded.
     assert m.nexclude == 3
+    # The palm frame is the flange frame moved PALM_THICKNESS_M along flange z.
+    d = rig.data
+    flange = m.body("flange").id
+    Rf = d.xmat[flange].reshape(3, 3)
+    np.testing.assert_allclose(d.xpos[rig.palm], d.xpos[flange] + Rf[:, 2] * oh.PALM_THICKNESS_M, atol=1e-12)
+    np.testing.assert_allclose(d.xmat[rig.palm].reshape(3, 3), Rf, atol=1e-12)
 
 
 def test_forward_kinematics_and_tendon_match_the_simulator():
@@ -350,7 +356,7 @@ def _rotate_until(peg: str, axis: str, sign: float, target_deg: float = 12.0, ma
     return float(rv[k]), float(rv[1 - k]), amount
 
 
-@pytest.mark.parametrize("peg", ["small_circle", "large_circle", "rectangle"])
+@pytest.mark.parametrize("peg", list(PEG_PROFILES))
 @pytest.mark.parametrize("axis", ["x", "y"])
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_differential_commands_roll_the_peg_in_the_hand(peg, axis, sign):
@@ -365,6 +371,26 @@ def test_in_hand_rotation_range_all_pegs(peg):
         for sign in (1.0, -1.0):
             about, _, amount = _rotate_until(peg, axis, sign, target_deg=15.0, max_amount=0.4)
             assert sign * about >= 15.0, f"{peg}: {about:.1f} deg about {axis} at amount {amount:.2f}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("peg", list(PEG_PROFILES))
+@pytest.mark.parametrize("offset", [(0.01, 0.0), (-0.01, 0.0), (0.0, 0.01)])
+def test_grasp_tolerates_hand_placement_error(peg, offset):
+    # The arm is imprecise (paper: up to 2.6 cm): a grasp 1 cm off centre must still hold.
+    rig = Rig(peg)
+    cmd, wrist_z = rig.grasp_plan()
+    rig.move_wrist([offset[0], offset[1], wrist_z], 0.8)
+    rig.hand.set_actuators(cmd, 0.4)
+    rig.step(150)
+    assert rig.tips_touching() == 3
+    p0, _ = rig.peg_in_palm()
+    rig.move_wrist(rig.wrist() + [0.0, 0.0, LIFT_M], 0.8)
+    rig.move_wrist_trapezoid([0.0, 0.2, 0.0])
+    rig.step(1500)
+    p1, _ = rig.peg_in_palm()
+    assert rig.tips_touching() == 3
+    assert np.linalg.norm(p1 - p0) < 2e-3
 
 
 # --- robustness ----------------------------------------------------------------------------------------

@@ -8,18 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation, Slerp
 
 from tightfit.robot import openhand
 from tightfit.sim.objects import PEG_HEIGHT_M
-from tightfit.sim.workcell import R_WORLD_FLANGE_DOWN, Workcell
+from tightfit.sim.workcell import Workcell, flange_down
 
 GRASP_BELOW_TOP_M = 0.022  # fingertip contacts this far below the peg's top face
-
-
-def yaw_down(yaw: float) -> NDArray[np.float64]:
-    c, s = np.cos(yaw), np.sin(yaw)
-    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return Rz @ R_WORLD_FLANGE_DOWN
 
 
 def flange_offset_for_grasp(width_m: float) -> float:
@@ -41,12 +36,15 @@ class ScriptedMover:
 
     def move_to(self, p_world: NDArray, R_world: NDArray, duration_s: float, n: int = 8) -> None:
         q = self.wc.arm.joint_positions()
-        start = self.kin.fk(q)[:3, 3]
+        T0 = self.kin.fk(q)
+        start = T0[:3, 3]
         goal = np.asarray(p_world) - self.offset
+        # Interpolate the orientation too, so each IK solve starts next to its answer.
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([T0[:3, :3], R_world]))
         way = []
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:
             T = np.eye(4)
-            T[:3, :3] = R_world
+            T[:3, :3] = slerp(s).as_matrix()
             T[:3, 3] = (1 - s) * start + s * goal
             q = self.kin.ik(T, q_init=q)
             way.append(q)
@@ -73,7 +71,13 @@ def grasp_pose(wc: Workcell) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     thumb-to-fingers (palm x) across the peg's narrowest width."""
     T_peg = wc.ground_truth().T_world_peg()
     width = wc.config.peg_profile.min_width_m
-    R = yaw_down(narrow_axis_yaw(wc, T_peg))
+    # The grasp is symmetric under a half turn of the hand: take the yaw nearer the current one
+    # so the wrist does not run into its joint limits.
+    R_now = wc.arm.nominal_model().fk(wc.arm.joint_positions())[:3, :3]
+    yaw_now = np.arctan2(R_now[1, 0], R_now[0, 0])
+    yaw = narrow_axis_yaw(wc, T_peg)
+    yaw = min((yaw, yaw + np.pi), key=lambda y: abs(np.angle(np.exp(1j * (y - yaw_now)))))
+    R = flange_down(yaw)
     top_z = T_peg[2, 3] + PEG_HEIGHT_M
     z = top_z - GRASP_BELOW_TOP_M + flange_offset_for_grasp(width)
     return np.array([T_peg[0, 3], T_peg[1, 3], z]), R

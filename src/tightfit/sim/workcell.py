@@ -34,9 +34,17 @@ CAMERA_LOOKAT_M = (0.55, 0.0, 0.04)
 # A second, wider view for videos (not used by the controller).
 OVERVIEW_POSITION_M = (0.55, 1.25, 0.75)
 OVERVIEW_LOOKAT_M = (0.45, 0.0, 0.15)
-# Flange pose the arm starts in: above the workspace, hand pointing down.
+# Flange pose the arm starts in: above the workspace, hand pointing down. A yaw of pi (palm x
+# toward the robot) puts the WAM's wrist joint J7 mid-range, so grasps of any yaw are reachable.
 HOME_FLANGE_POSITION_M = (0.5, 0.0, 0.40)
+HOME_FLANGE_YAW_RAD = np.pi
 R_WORLD_FLANGE_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def flange_down(yaw_rad: float) -> NDArray[np.float64]:
+    """Flange orientation with the hand pointing down (flange z = world -z), turned by yaw."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R_WORLD_FLANGE_DOWN
 
 
 @dataclass(frozen=True)
@@ -151,7 +159,7 @@ class Workcell:
     def _go_home(self) -> None:
         """Start at rest with the arm at the home pose and the hand open."""
         T = np.eye(4)
-        T[:3, :3] = R_WORLD_FLANGE_DOWN
+        T[:3, :3] = flange_down(HOME_FLANGE_YAW_RAD)
         T[:3, 3] = HOME_FLANGE_POSITION_M
         q = WamKinematics(self.true_arm_params).ik(T, q_init=sim_arm.HOME_GUESS_Q)
         self.arm.reset(q)
