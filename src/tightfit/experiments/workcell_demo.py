@@ -23,7 +23,7 @@ from tightfit.sim.workcell import Workcell, WorkcellConfig
 VIDEO_FPS = 15.0
 VIEW_SIZE = (480, 360)  # each of the two side-by-side views, pixels
 LIFT_M = 0.12
-ROLL_AMOUNT_RAD = 0.25  # actuator offset of the differential rotation patterns
+ROLL_AMOUNT_RAD = 0.07  # actuator offset of the differential rotation patterns (~10-15 deg)
 
 
 def run_workcell_demo(peg: str = "large_circle", seed: int = 0, video: str | pathlib.Path = "out/demo.mp4") -> dict:

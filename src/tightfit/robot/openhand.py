@@ -6,7 +6,9 @@ controller reason with them. No MuJoCo here.
 
 The Model O's link lengths, pulley radii and spring constants are not published; every number
 below is our choice (FACTS.md), sized like the real hand and tuned in simulation so that the
-hand holds the paper's five pegs at the fingertips and rolls them by 15-40 deg in the hand.
+hand holds the paper's five pegs at the fingertips (no measurable creep) and rolls them about
+palm x and y by more than 20 deg each way before a fingertip lets go (the real Model O's
+in-hand workspace is about 20 deg: the simulated hand is somewhat more dexterous).
 
 Frames
 ------
@@ -240,9 +242,11 @@ def rotation_command(base: ArrayLike, axis: Literal["x", "y"], amount_rad: float
     """Actuator angles that roll a grasped object about palm x or y away from grasp `base`.
 
     amount_rad scales ROTATION_PATTERNS[axis]; the sign follows the right-hand rule about the
-    palm axis. With the default squeeze, 0.1 rad turns the paper's pegs by roughly 5-15 deg,
-    0.2 rad by 15-30 deg (the response differs per object and between directions, and there
-    is hysteresis: returning to `base` does not return the object exactly). Clipped to range.
+    palm axis. With the default squeeze, 0.05-0.075 rad turns the paper's pegs by about 10 deg
+    and 0.1 rad by 15-30 deg; the response differs per object and direction, is coupled a
+    little into the other axis (x commands tilt ~5-10 deg about y at the extremes), and has
+    hysteresis: going back to `base` leaves the object 1-12 deg from where it started, which is
+    why the controller servoes on the tracked pose. The result is clipped to the range.
     """
     try:
         pattern = ROTATION_PATTERNS[axis]
