@@ -103,3 +103,24 @@ def test_describe_refuses_bad_input(tmp_path) -> None:
     assert result.exit_code == 2 and "millimetres" in result.output
     result = CliRunner().invoke(app, ["describe", "--clearance-mm", "0"])
     assert result.exit_code == 2 and "clearance" in result.output
+
+
+@pytest.mark.parametrize("peg", ["large_circle", "rectangle"])
+def test_hand_on_the_arm_grasps_lifts_and_carries_the_peg(peg: str) -> None:
+    from tightfit.sim.scripted import scripted_grasp
+
+    wc = Workcell(WorkcellConfig(peg=peg, seed=2))
+    gt = wc.ground_truth()
+    mover, at, R = scripted_grasp(wc)
+    z_table = gt.T_world_peg()[2, 3]
+    mover.move_to(at + [0.0, 0.0, 0.10], R, duration_s=1.5)
+    T_flange_peg0 = np.linalg.inv(gt.T_world_flange()) @ gt.T_world_peg()
+    mover.move_to(at + [-0.08, 0.12, 0.12], R, duration_s=1.0)  # ~0.15 m/s sideways
+    wc.clock.sleep(1.0)
+    T_flange_peg1 = np.linalg.inv(gt.T_world_flange()) @ gt.T_world_peg()
+    assert gt.T_world_peg()[2, 3] - z_table > 0.09  # lifted and still held
+    slip_m = np.linalg.norm(T_flange_peg1[:3, 3] - T_flange_peg0[:3, 3])
+    assert slip_m < 2e-3, f"peg slipped {slip_m * 1e3:.2f} mm in the hand while the arm moved"
+    touching = {c[1] for c in gt.contacts_of(wc.peg_name)}
+    assert touching and all(name.startswith("hand/") for name in touching)
+    wc.close()

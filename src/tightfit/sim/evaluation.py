@@ -43,6 +43,10 @@ class GroundTruth:
     def T_world_hole(self) -> NDArray[np.float64]:
         return body_pose(self.model, self.data, self.hole_name)
 
+    def T_world_flange(self) -> NDArray[np.float64]:
+        """Where the arm's flange really is (its nominal model says otherwise)."""
+        return body_pose(self.model, self.data, "arm/flange")
+
     def T_hole_peg(self) -> NDArray[np.float64]:
         return np.linalg.inv(self.T_world_hole()) @ self.T_world_peg()
 

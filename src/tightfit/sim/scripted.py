@@ -52,7 +52,7 @@ class ScriptedMover:
 
     def correct(self, p_world: NDArray, R_world: NDArray) -> float:
         """Measure the true flange error at a pose (ground truth, see module doc) and absorb it."""
-        err = self.wc.arm.true_flange_pose()[:3, 3] - np.asarray(p_world)
+        err = self.wc.ground_truth().T_world_flange()[:3, 3] - np.asarray(p_world)
         self.offset = self.offset + err
         self.corrections_mm.append(float(np.linalg.norm(err)) * 1e3)
         self.move_to(p_world, R_world, duration_s=1.0, n=2)
