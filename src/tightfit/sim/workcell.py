@@ -131,6 +131,10 @@ class Workcell:
         spec = mujoco.MjSpec()
         spec.modelname = "tightfit_workcell"
         apply_default_options(spec, cfg.timestep_s)
+        # Coarser tessellation of capsules and spheres: software GL rendering time is dominated
+        # by triangles; 14x8 instead of 28x16 cuts a 640x480 RGB-D frame from ~12 to ~10 ms.
+        spec.visual.quality.numslices = 14
+        spec.visual.quality.numstacks = 8
         _add_room(spec)
         flange = sim_arm.add_wam(spec, self.true_arm_params, prefix="arm/")
         self.hand_info = sim_hand.add_hand(flange, prefix="hand/")
