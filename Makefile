@@ -3,7 +3,7 @@ SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
-APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libosmesa6
+APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libosmesa6 libusb-1.0-0
 
 .PHONY: setup demo test test-slow bench clean
 
