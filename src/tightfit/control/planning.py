@@ -1,0 +1,145 @@
+"""Joint-space motion planning with OMPL RRTConnect on the controller's own picture of the scene.
+
+The picture is what the controller believes: the nominal arm (its kinematic model), the table
+plane, and obstacle boxes where the tracker sees them (the hole block). The arm and the hand
+with its held peg are approximated by spheres along the links; a state is valid when every
+sphere clears the table by a margin and lies outside every (inflated) box.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+from tightfit.robot.wam import DOF, IKError, WamKinematics
+
+ou.setLogLevel(ou.LOG_WARN)
+
+LINK_SPHERE_RADIUS_M = 0.06
+HAND_SPHERE_RADIUS_M = 0.09  # palm and fingers around the flange axis
+HAND_REACH_M = 0.14  # flange to fingertips along the flange z axis
+TABLE_MARGIN_M = 0.01
+DEFAULT_PLAN_TIME_S = 0.5
+INTERPOLATED_STATES = 40
+
+
+class PlanningError(RuntimeError):
+    """No collision-free path was found (or start/goal are themselves in collision)."""
+
+
+@dataclass
+class Box:
+    """An obstacle box in the world: pose and half-sizes (metres)."""
+
+    T_world_box: NDArray[np.float64]
+    half_size_m: NDArray[np.float64]
+
+
+@dataclass
+class PlanningScene:
+    """The controller's picture of the world for collision checking."""
+
+    table_z_m: float = 0.0
+    boxes: list[Box] = field(default_factory=list)
+    # Spheres attached to the flange frame (hand, held peg): (centre in flange frame, radius).
+    tool_spheres: list[tuple[NDArray[np.float64], float]] = field(default_factory=lambda: [
+        (np.array([0.0, 0.0, 0.05]), HAND_SPHERE_RADIUS_M),
+    ])
+    ignore_table_below_flange_m: float = 0.0  # allow the tool near the table (grasping)
+
+
+def _link_spheres(kin: WamKinematics, q: NDArray[np.float64]) -> list[tuple[NDArray, float]]:
+    frames = kin.frames(q)
+    pts = []
+    origins = [f[:3, 3] for f in frames]
+    for a, b in zip(origins[2:-1], origins[3:]):  # upper arm, forearm, wrist
+        L = np.linalg.norm(b - a)
+        n = max(1, int(np.ceil(L / LINK_SPHERE_RADIUS_M)))
+        for t in np.linspace(0.0, 1.0, n + 1):
+            pts.append((a + t * (b - a), LINK_SPHERE_RADIUS_M))
+    return pts
+
+
+class JointPlanner:
+    """RRTConnect in the 7-D joint space of the nominal arm, within its joint limits."""
+
+    def __init__(self, kinematics: WamKinematics, scene: PlanningScene | None = None, seed: int = 0):
+        self.kin = kinematics
+        self.scene = scene or PlanningScene()
+        self.space = ob.RealVectorStateSpace(DOF)
+        bounds = ob.RealVectorBounds(DOF)
+        for i in range(DOF):
+            bounds.setLow(i, float(kinematics.lower[i]))
+            bounds.setHigh(i, float(kinematics.upper[i]))
+        self.space.setBounds(bounds)
+        self.space.setLongestValidSegmentFraction(0.002)  # ~0.02 rad checks: no tunnelling
+        ou.RNG.setSeed(int(seed) + 1)  # reproducible plans for a seed
+        self.last_planning_time_s = 0.0
+
+    def spheres(self, q: NDArray[np.float64]) -> list[tuple[NDArray, float]]:
+        """Collision spheres of the arm and the tool at q (world frame)."""
+        T = self.kin.fk(q)
+        tool = [(T[:3, :3] @ c + T[:3, 3], r) for c, r in self.scene.tool_spheres]
+        return _link_spheres(self.kin, q) + tool
+
+    def is_valid(self, q: NDArray[np.float64]) -> bool:
+        q = np.asarray(q, dtype=float)
+        if np.any(q < self.kin.lower) or np.any(q > self.kin.upper):
+            return False
+        for c, r in self.spheres(q):
+            if c[2] - r < self.scene.table_z_m + TABLE_MARGIN_M:
+                return False
+            for box in self.scene.boxes:
+                p = np.linalg.inv(box.T_world_box) @ np.append(c, 1.0)
+                d = np.abs(p[:3]) - box.half_size_m
+                if np.linalg.norm(np.maximum(d, 0.0)) < r:
+                    return False
+        return True
+
+    def plan(self, q_start: NDArray[np.float64], q_goal: NDArray[np.float64],
+             time_limit_s: float = DEFAULT_PLAN_TIME_S) -> NDArray[np.float64]:
+        """A collision-free joint path (N x 7, start to goal); raises PlanningError."""
+        t0 = time.perf_counter()
+        q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
+        for name, q in (("start", q_start), ("goal", q_goal)):
+            if not self.is_valid(q):
+                raise PlanningError(f"{name} configuration is in collision or outside the joint limits")
+        if self._segment_valid(q_start, q_goal):  # the common case near the task: no search needed
+            path = np.linspace(q_start, q_goal, INTERPOLATED_STATES)
+            self.last_planning_time_s = time.perf_counter() - t0
+            return path
+        ss = og.SimpleSetup(self.space)
+        ss.setStateValidityChecker(lambda s: bool(self.is_valid(np.array([s[i] for i in range(DOF)]))))
+        start, goal = self.space.allocState(), self.space.allocState()
+        for i in range(DOF):
+            start[i], goal[i] = float(q_start[i]), float(q_goal[i])
+        ss.setStartAndGoalStates(start, goal)
+        ss.setPlanner(og.RRTConnect(ss.getSpaceInformation()))
+        solved = ss.solve(time_limit_s)
+        if not solved or not ss.haveExactSolutionPath():
+            self.last_planning_time_s = time.perf_counter() - t0
+            raise PlanningError(f"RRTConnect found no path in {time_limit_s:.2f} s")
+        ss.simplifySolution()
+        path = ss.getSolutionPath()
+        path.interpolate(INTERPOLATED_STATES)
+        out = np.array([[path.getState(k)[i] for i in range(DOF)] for k in range(path.getStateCount())])
+        self.last_planning_time_s = time.perf_counter() - t0
+        return out
+
+    def _segment_valid(self, a: NDArray, b: NDArray) -> bool:
+        n = max(2, int(np.ceil(np.max(np.abs(b - a)) / 0.02)))
+        return all(self.is_valid(a + t * (b - a)) for t in np.linspace(0.0, 1.0, n))
+
+    def plan_to_pose(self, q_start: NDArray[np.float64], T_world_flange: NDArray[np.float64],
+                     time_limit_s: float = DEFAULT_PLAN_TIME_S) -> NDArray[np.float64]:
+        """IK on the nominal model, then a path to it; raises IKError or PlanningError."""
+        q_goal = self.kin.ik(T_world_flange, q_init=q_start)
+        return self.plan(q_start, q_goal, time_limit_s)
+
+
+__all__ = ["Box", "IKError", "JointPlanner", "PlanningError", "PlanningScene"]

@@ -1,0 +1,132 @@
+"""Object models as the tracker receives them: triangle meshes in metres, with their colours.
+
+A model is what a CAD file gives (vertices, faces, optional texture coordinates and a checker
+texture); the tracker needs nothing else about an object. Meshes in millimetres are caught by
+their size and refused.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+MAX_MODEL_EXTENT_M = 0.5  # choice: larger than any object this workcell tracks -> mm by mistake
+MIN_MODEL_EXTENT_M = 0.005
+
+
+class PerceptionError(ValueError):
+    """Bad input to the perception code (what was wrong and what was expected)."""
+
+
+class MeshUnitsError(PerceptionError):
+    """A mesh whose size says it is not in metres."""
+
+
+@dataclass(frozen=True)
+class CheckerTexture:
+    """A two-colour checker texture like the workcell's pegs carry (part of the CAD model)."""
+
+    rgb1: tuple[float, float, float]
+    rgb2: tuple[float, float, float] = (0.95, 0.95, 0.95)
+    repeat: tuple[float, float] = (4.0, 2.0)
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectModel:
+    """A rigid object's mesh (metres, object frame) and appearance.
+
+    symmetries: extra rotations (3x3, object frame) that map the shape onto itself, used only by
+    the evaluation; axis_symmetric: a body of revolution about z (circles).
+    """
+
+    name: str
+    vertices: NDArray[np.float64] = field(repr=False)
+    faces: NDArray[np.int64] = field(repr=False)
+    rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0)
+    texcoords: NDArray[np.float64] | None = field(default=None, repr=False)
+    texture: CheckerTexture | None = None
+    symmetries: tuple = field(default=(), repr=False)
+    axis_symmetric: bool = False
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.vertices, dtype=float)
+        f = np.asarray(self.faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4:
+            raise PerceptionError(f"model {self.name!r}: vertices must be (N>=4, 3), got {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3 or len(f) < 4:
+            raise PerceptionError(f"model {self.name!r}: faces must be (M>=4, 3), got {f.shape}")
+        if not np.all(np.isfinite(v)):
+            raise PerceptionError(f"model {self.name!r}: vertices contain NaN or inf")
+        if f.min() < 0 or f.max() >= len(v):
+            raise PerceptionError(f"model {self.name!r}: face indices out of range")
+        extent = float(np.max(np.ptp(v, axis=0)))
+        if extent > MAX_MODEL_EXTENT_M:
+            raise MeshUnitsError(
+                f"model {self.name!r} is {extent:.4g} units across: meshes are in metres; this "
+                f"looks like millimetres (scale by 0.001)")
+        if extent < MIN_MODEL_EXTENT_M:
+            raise MeshUnitsError(f"model {self.name!r} is only {extent * 1e3:.2f} mm across: metres expected")
+        if self.texcoords is not None and len(self.texcoords) != len(v):
+            raise PerceptionError(f"model {self.name!r}: one texture coordinate per vertex expected")
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+
+    @property
+    def centre(self) -> NDArray[np.float64]:
+        """Centre of the bounding box (object frame)."""
+        return (self.vertices.min(axis=0) + self.vertices.max(axis=0)) / 2.0
+
+    @property
+    def radius_m(self) -> float:
+        """Radius of the bounding sphere about `centre`."""
+        return float(np.max(np.linalg.norm(self.vertices - self.centre, axis=1)))
+
+    @property
+    def diameter_m(self) -> float:
+        return 2.0 * self.radius_m
+
+    def sample_surface(self, n: int, rng: np.random.Generator | None = None) -> tuple[NDArray, NDArray]:
+        """n points (object frame) uniformly on the surface, with their outward face normals."""
+        rng = rng or np.random.default_rng(0)
+        tri = self.vertices[self.faces]
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        area = np.linalg.norm(cross, axis=1)
+        keep = area > 0
+        tri, cross, area = tri[keep], cross[keep], area[keep]
+        idx = rng.choice(len(tri), size=n, p=area / area.sum())
+        r1, r2 = rng.random(n), rng.random(n)
+        s = np.sqrt(r1)
+        a, b, c = 1 - s, s * (1 - r2), s * r2
+        t = tri[idx]
+        pts = a[:, None] * t[:, 0] + b[:, None] * t[:, 1] + c[:, None] * t[:, 2]
+        normals = cross[idx] / area[idx, None]
+        return pts, normals
+
+
+def box_mesh(half_size: NDArray, centre: NDArray, R: NDArray | None = None) -> tuple[NDArray, NDArray]:
+    """Vertices and outward faces of a box (for hole blocks built from wall boxes)."""
+    hx, hy, hz = half_size
+    corners = np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    if R is not None:
+        corners = corners @ np.asarray(R).T
+    corners = corners + np.asarray(centre)
+    # index = 4*ix + 2*iy + iz
+    faces = np.array([
+        [0, 1, 3], [0, 3, 2],  # -x
+        [4, 6, 7], [4, 7, 5],  # +x
+        [0, 4, 5], [0, 5, 1],  # -y
+        [2, 3, 7], [2, 7, 6],  # +y
+        [0, 2, 6], [0, 6, 4],  # -z
+        [1, 5, 7], [1, 7, 3],  # +z
+    ])
+    return corners, faces
+
+
+def merge_meshes(parts: list[tuple[NDArray, NDArray]]) -> tuple[NDArray, NDArray]:
+    verts, faces, off = [], [], 0
+    for v, f in parts:
+        verts.append(v)
+        faces.append(np.asarray(f) + off)
+        off += len(v)
+    return np.vstack(verts), np.vstack(faces)

@@ -1,0 +1,75 @@
+"""SE(3) helpers for 4x4 poses: exp/log of rotations, pose errors, the tracker's update rule."""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+
+def so3_exp(w: NDArray) -> NDArray[np.float64]:
+    """Rotation matrix of an axis-angle vector (rad)."""
+    return Rotation.from_rotvec(np.asarray(w, dtype=float)).as_matrix()
+
+
+def so3_log(R: NDArray) -> NDArray[np.float64]:
+    """Axis-angle vector (rad) of a rotation matrix."""
+    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
+
+
+def make_T(R: NDArray, t: NDArray) -> NDArray[np.float64]:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def inv(T: NDArray) -> NDArray[np.float64]:
+    """Inverse of a rigid transform."""
+    R, t = T[:3, :3], T[:3, 3]
+    return make_T(R.T, -R.T @ t)
+
+
+def apply_delta(T_cam_obj: NDArray, dt_cam: NDArray, dw_cam: NDArray) -> NDArray[np.float64]:
+    """The tracker's update T(t) = exp(delta-xi) T(t-1) in se(3)-TrackNet's decoupled form.
+
+    The rotation dw (axis-angle, camera axes) turns the object about its own origin and the
+    translation dt (camera axes) moves that origin, so the two outputs do not interact.
+    """
+    T = np.array(T_cam_obj, dtype=float)
+    out = np.eye(4)
+    out[:3, :3] = so3_exp(dw_cam) @ T[:3, :3]
+    out[:3, 3] = T[:3, 3] + np.asarray(dt_cam, dtype=float)
+    return out
+
+
+def delta_between(T_cam_prior: NDArray, T_cam_obj: NDArray) -> tuple[NDArray, NDArray]:
+    """(dt, dw) such that apply_delta(T_cam_prior, dt, dw) == T_cam_obj."""
+    dt = T_cam_obj[:3, 3] - T_cam_prior[:3, 3]
+    dw = so3_log(T_cam_obj[:3, :3] @ T_cam_prior[:3, :3].T)
+    return dt, dw
+
+
+def rotation_angle_rad(R_a: NDArray, R_b: NDArray) -> float:
+    c = (np.trace(np.asarray(R_a).T @ np.asarray(R_b)) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def pose_error(T_est: NDArray, T_true: NDArray, symmetries: list[NDArray] | None = None,
+               axis_symmetric: bool = False) -> tuple[float, float]:
+    """(translation m, rotation rad) error, the rotation taken modulo the object's symmetries.
+
+    symmetries: rotations S (object frame) with model(S x) == model(x); axis_symmetric: the
+    object is a body of revolution about its z axis, so only the tilt of z counts.
+    """
+    t_err = float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
+    if axis_symmetric:
+        c = float(np.clip(T_est[:3, 2] @ T_true[:3, 2], -1.0, 1.0))
+        return t_err, float(np.arccos(c))
+    best = rotation_angle_rad(T_est[:3, :3], T_true[:3, :3])
+    for S in symmetries or []:
+        best = min(best, rotation_angle_rad(T_est[:3, :3], T_true[:3, :3] @ S))
+    return t_err, best
+
+
+def random_rotation_small(rng: np.random.Generator, sigma_rad: float) -> NDArray[np.float64]:
+    return so3_exp(rng.normal(0.0, sigma_rad, 3))
