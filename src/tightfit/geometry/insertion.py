@@ -137,3 +137,17 @@ def tilt_about(axis_xy: ArrayLike, angle_rad: float) -> NDArray[np.float64]:
     a /= np.linalg.norm(a)
     K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     return np.eye(3) + np.sin(angle_rad) * K + (1 - np.cos(angle_rad)) * K @ K
+
+
+def edge_target(d_o_m: float, h_m: float, beta_rad: float) -> tuple[float, float]:
+    """Where M must be, relative to the hole's top-surface centre, before rotating upright.
+
+    Pure rotation about X from tilt beta to upright leaves X fixed, so the upright peg is
+    centred and its bottom level with the rim when X is h above the rim centre. At tilt beta,
+    M sits (d_o/2 cos beta - h sin beta) along pi_1 and (h cos beta + d_o/2 sin beta) below X.
+    Returns (offset of M along pi_1, height of M above the rim); at beta0 the offset is 0 and
+    the height is h - sqrt(h^2 + d_o^2/4) (M just inside the hole).
+    """
+    offset = d_o_m / 2 * np.cos(beta_rad) - h_m * np.sin(beta_rad)
+    height = h_m - (h_m * np.cos(beta_rad) + d_o_m / 2 * np.sin(beta_rad))
+    return float(offset), float(height)

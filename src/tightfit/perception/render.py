@@ -110,6 +110,7 @@ class PriorRenderer:
         self._data.mocap_pos[i] = _R_MJ_CV @ T_cam_obj[:3, 3]
         self._data.mocap_quat[i] = q
         mujoco.mj_kinematics(self._model, self._data)
+        mujoco.mj_camlight(self._model, self._data)
         r = self._renderer
         r.update_scene(self._data, camera=0)
         # The crop window's edges on the near plane (GL: x right, y up).

@@ -1,0 +1,72 @@
+"""Cartesian moves of the flange through the arm's nominal model (IK) and the Arm interface.
+
+The controller commands where its model says the flange should go; the real arm ends up
+elsewhere (it is compliant and its model is wrong). Visual servoing closes that gap, so moves
+are expressed as deltas of the *commanded* pose, never of a measured one.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation, Slerp
+
+from tightfit.control.planning import JointPlanner
+from tightfit.robot.interfaces import Arm
+
+CARTESIAN_SPEED_M_S = 0.05
+JOINT_SPEED_RAD_S = 0.6
+
+
+class CartesianArm:
+    """Keeps the commanded joint configuration and moves the commanded flange pose."""
+
+    def __init__(self, arm: Arm, planner: JointPlanner | None = None):
+        self.arm = arm
+        self.kin = arm.nominal_model()
+        self.planner = planner or JointPlanner(self.kin)
+        self.q_cmd = np.asarray(arm.joint_positions(), dtype=float)
+        self.planning_time_s = 0.0  # summed over plan_to calls
+
+    def T_cmd(self) -> NDArray[np.float64]:
+        """The commanded flange pose (in the nominal model's world)."""
+        return self.kin.fk(self.q_cmd)
+
+    def _ik_path(self, T_goal: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+        T0 = self.T_cmd()
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([T0[:3, :3], T_goal[:3, :3]]))
+        q = self.q_cmd
+        way = []
+        for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+            T = np.eye(4)
+            T[:3, :3] = slerp(s).as_matrix()
+            T[:3, 3] = (1 - s) * T0[:3, 3] + s * T_goal[:3, 3]
+            q = self.kin.ik(T, q_init=q)
+            way.append(q)
+        return np.array(way)
+
+    def move_to(self, T_goal: NDArray[np.float64], duration_s: float | None = None, settle_s: float = 0.2,
+                block: bool = True) -> None:
+        """Straight-line (Cartesian) move of the commanded flange; raises IKError if unreachable."""
+        dist = float(np.linalg.norm(T_goal[:3, 3] - self.T_cmd()[:3, 3]))
+        n = max(1, int(np.ceil(dist / 0.01)))
+        way = self._ik_path(T_goal, n)
+        duration_s = duration_s if duration_s is not None else max(0.1, dist / CARTESIAN_SPEED_M_S)
+        self.q_cmd = way[-1]
+        if block:
+            self.arm.execute(way, duration_s=duration_s, settle_s=settle_s)
+        else:
+            self.arm.command_joint_positions(way[-1])
+
+    def move_by(self, dp_world, duration_s: float | None = None, settle_s: float = 0.1, block: bool = True) -> None:
+        T = self.T_cmd()
+        T[:3, 3] += np.asarray(dp_world, dtype=float)
+        self.move_to(T, duration_s, settle_s, block)
+
+    def plan_to(self, T_goal: NDArray[np.float64], time_limit_s: float = 0.5) -> float:
+        """Collision-free joint-space move planned with RRTConnect; returns the planning time."""
+        path = self.planner.plan_to_pose(self.q_cmd, T_goal, time_limit_s)
+        self.planning_time_s += self.planner.last_planning_time_s
+        span = float(np.max(np.abs(path[-1] - path[0])))
+        self.arm.execute(path, duration_s=max(0.5, span / JOINT_SPEED_RAD_S), settle_s=0.3)
+        self.q_cmd = path[-1]
+        return self.planner.last_planning_time_s

@@ -1,0 +1,143 @@
+"""The visual servo loops: within-hand rotation (Alg. 2), arm translation (Alg. 3), spiral.
+
+All three read poses from the tracker only, command the hand in tendon space and the arm
+through CartesianArm (nominal model), and count what they do in an EventLog.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tightfit.control.cartesian import CartesianArm
+from tightfit.control.hand_policy import HandPolicy
+from tightfit.control.tracking import PoseTracker, poses_or_raise
+from tightfit.robot import openhand
+from tightfit.robot.interfaces import Clock, Hand
+
+
+@dataclass
+class EventLog:
+    """What a trial did, for the results table: phases with their times, and hand actions."""
+
+    hand_actions: int = 0
+    arm_steps: int = 0
+    phases: list[tuple[str, float]] = field(default_factory=list)  # (name, start time s)
+
+    def phase(self, name: str, t: float) -> None:
+        self.phases.append((name, float(t)))
+
+
+@dataclass
+class ServoContext:
+    """Everything a servo loop uses: robot interfaces, tracker, policy, object names, frames."""
+
+    arm: CartesianArm
+    hand: Hand
+    clock: Clock
+    tracker: PoseTracker
+    policy: HandPolicy
+    peg: str
+    hole: str
+    T_peg_M: NDArray[np.float64]  # manipulation frame in the peg frame
+    hole_depth_m: float
+    log: EventLog = field(default_factory=EventLog)
+
+    def poses(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        T_peg, T_hole = poses_or_raise(self.tracker, self.peg, self.hole)
+        return T_peg, T_hole
+
+    def R_world_palm(self) -> NDArray[np.float64]:
+        # The palm frame is the flange frame turned by nothing (openhand: palm z = flange z).
+        return self.arm.kin.fk(np.asarray(self.arm.arm.joint_positions()))[:3, :3]
+
+
+def tilt_error(z_peg: NDArray[np.float64], z_target: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation vector (world) that turns the peg's axis onto the target axis (no yaw part)."""
+    axis = np.cross(z_peg, z_target)
+    s, c = np.linalg.norm(axis), float(np.clip(z_peg @ z_target, -1.0, 1.0))
+    if s < 1e-12:
+        return np.zeros(3)
+    return axis / s * np.arctan2(s, c)
+
+
+def rotation_servo(ctx: ServoContext, z_target: Callable[[NDArray, NDArray], NDArray], tol_rad: float,
+                   max_actions: int = 60, gain_per_s: float = 2.0, max_rate_rad_s: float = 0.35,
+                   action_s: float = 0.1) -> float:
+    """Algorithm 2: turn the peg in the hand until its axis is within tol of z_target(T_peg, T_hole).
+
+    Each iteration reads the tracker, maps the tilt error into the palm frame, asks the hand
+    policy for a tendon velocity and applies it for action_s (one hand action). Returns the
+    final error (rad).
+    """
+    err = np.inf
+    for _ in range(max_actions):
+        T_peg, T_hole = ctx.poses()
+        w_world = tilt_error(T_peg[:3, 2], z_target(T_peg, T_hole))
+        err = float(np.linalg.norm(w_world))
+        if err <= tol_rad:
+            break
+        w_palm = ctx.R_world_palm().T @ w_world
+        rate = gain_per_s * w_palm[:2]
+        n = np.linalg.norm(rate)
+        if n > max_rate_rad_s:
+            rate *= max_rate_rad_s / n
+        ctx.hand.actuate(ctx.policy.predict(rate), duration_s=action_s)
+        ctx.log.hand_actions += 1
+    return err
+
+
+def manipulation_point(ctx: ServoContext, T_peg: NDArray[np.float64]) -> NDArray[np.float64]:
+    return (T_peg @ ctx.T_peg_M)[:3, 3]
+
+
+def translation_servo(ctx: ServoContext, target_in_hole: NDArray[np.float64], delta_c_m: float,
+                      gamma_m: float, sigma_m: float, max_steps: int = 200, step_s: float = 0.15) -> float:
+    """Algorithm 3: step the arm by sigma toward putting M over the target, down when within gamma.
+
+    target_in_hole is a point in the hole frame (its top-surface centre is (0, 0, depth)); the
+    loop ends when M is delta_c above the target's height. Returns M's final height above it.
+    """
+    dz = np.inf
+    for _ in range(max_steps):
+        T_peg, T_hole = ctx.poses()
+        p_M = manipulation_point(ctx, T_peg)
+        target = (T_hole @ np.append(target_in_hole, 1.0))[:3]
+        dz = float(p_M[2] - target[2])
+        if dz <= delta_c_m:
+            break
+        e = p_M[:2] - target[:2]
+        if np.all(np.abs(e) <= gamma_m):
+            step = np.array([0.0, 0.0, -min(sigma_m, dz - delta_c_m + 1e-4)])
+        else:
+            step = np.array([*(-np.sign(e) * np.minimum(np.abs(e), sigma_m) * (np.abs(e) > gamma_m)), 0.0])
+        ctx.arm.move_by(step, duration_s=step_s, settle_s=0.05)
+        ctx.log.arm_steps += 1
+    return dz
+
+
+def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, amplitude_rad: float,
+                     period_s: float, descend_m_s: float, action_s: float = 0.2) -> bool:
+    """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
+
+    Ends when the tracker sees the peg within seated_tol of full depth (True) or on timeout.
+    """
+    t0 = ctx.clock.now()
+    base = np.asarray(ctx.hand.commanded(), dtype=float)
+    lo, hi = ctx.hand.actuator_range
+    px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
+    while ctx.clock.now() - t0 < timeout_s:
+        T_peg, T_hole = ctx.poses()
+        depth = float((np.linalg.inv(T_hole) @ T_peg)[2, 3])  # peg bottom above the hole floor
+        if depth <= seated_tol_m:
+            return True
+        t = ctx.clock.now() - t0
+        phase = 2 * np.pi * t / period_s
+        amp = amplitude_rad * min(1.0, t / period_s)  # grow the spiral out from the centre
+        a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
+        ctx.arm.move_by([0.0, 0.0, -descend_m_s * action_s], block=False)
+        ctx.hand.set_actuators(a, duration_s=action_s)
+        ctx.log.hand_actions += 1
+    return False

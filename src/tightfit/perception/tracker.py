@@ -1,0 +1,167 @@
+"""The tracker interface: world-frame object poses with a confidence, at the camera's rate.
+
+A tracker reads frames from a calibrated Camera and time from the Clock. `update()` processes
+the newest frame if it has not seen it yet (so calling it every 1/30 s of clock time, or
+`spin()`, tracks at the camera's 30 Hz); `get_poses()` catches up and returns the poses.
+An object whose evidence no longer fits its model is reported `lost` (its pose is then the
+last trusted one and must not be used) until `reinitialize` gives it a new start.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tightfit.perception.models import ObjectModel, PerceptionError
+from tightfit.perception.se3 import inv
+from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
+
+
+@dataclass(frozen=True)
+class ObjectPose:
+    """One object's tracked state at frame time time_s."""
+
+    name: str
+    T_world_obj: NDArray[np.float64]  # 4x4; when lost: the last trusted pose, do not act on it
+    confidence: float  # 0..1, the fraction of the rendered model that the depth image confirms
+    lost: bool
+    time_s: float
+
+
+@dataclass
+class _TrackState:
+    T_cam_obj: NDArray[np.float64]
+    confidence: float = 1.0
+    lost: bool = False
+    bad_frames: int = 0
+    time_s: float = -1.0
+
+
+class Tracker(ABC):
+    """Base class: frame scheduling, world/camera frames, lost state and re-initialisation."""
+
+    def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel]) -> None:
+        if not models:
+            raise PerceptionError("a tracker needs at least one object model")
+        self.camera = camera
+        self.clock = clock
+        self.models = {m.name: m for m in models}
+        self.T_world_cam = np.asarray(camera.T_world_cam, dtype=float)
+        self._T_cam_world = inv(self.T_world_cam)
+        self._state: dict[str, _TrackState] = {}
+        self._last_frame_time_s: float | None = None
+        self.frames_processed = 0
+
+    @property
+    def object_names(self) -> list[str]:
+        return list(self.models)
+
+    # --- initialisation -------------------------------------------------------------------
+    def initialize(self, T_world_objs: dict[str, NDArray]) -> None:
+        """Start (or restart) tracking from given world poses (e.g. the initial pose estimate)."""
+        for name, T in T_world_objs.items():
+            if name not in self.models:
+                raise PerceptionError(f"unknown object {name!r}; tracking {self.object_names}")
+            T = np.asarray(T, dtype=float)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise PerceptionError(f"initial pose of {name!r} must be a finite 4x4 matrix")
+            self._state[name] = _TrackState(T_cam_obj=self._T_cam_world @ T)
+        self._on_initialized(list(T_world_objs))
+
+    def reinitialize(self, names: list[str] | None = None, estimator=None) -> dict[str, bool]:
+        """Re-detect objects (default: the lost ones) with an InitialPoseEstimator on a new frame.
+
+        Returns, per object, whether it was found again.
+        """
+        from tightfit.perception.init_pose import InitialPoseEstimator
+
+        names = names or [n for n, s in self._state.items() if s.lost]
+        if not names:
+            return {}
+        estimator = estimator or InitialPoseEstimator([self.models[n] for n in names])
+        found = estimator.estimate(self.camera.latest_frame(), self.camera.intrinsics, self.T_world_cam)
+        ok = {n: (n in found and found[n].success) for n in names}
+        self.initialize({n: found[n].T_world_obj for n in names if ok[n]})
+        return ok
+
+    def _on_initialized(self, names: list[str]) -> None:
+        """Hook for subclasses (e.g. to reset per-object caches)."""
+
+    # --- running on the clock ------------------------------------------------------------
+    def update(self) -> bool:
+        """Process the newest camera frame if it is new; True if one was processed."""
+        if not self._state:
+            raise PerceptionError("tracker not initialised: call initialize() or reinitialize() first")
+        frame = self.camera.latest_frame()
+        if self._last_frame_time_s is not None and frame.time_s <= self._last_frame_time_s:
+            return False
+        self._last_frame_time_s = frame.time_s
+        self._process(frame)
+        self.frames_processed += 1
+        return True
+
+    def spin(self, duration_s: float) -> None:
+        """Let duration_s of clock time pass, tracking every camera frame on the way."""
+        period = 1.0 / float(self.camera.frame_rate_hz)
+        end = self.clock.now() + duration_s
+        while self.clock.now() < end - 1e-9:
+            self.clock.sleep(min(period, end - self.clock.now()))
+            self.update()
+
+    def get_poses(self) -> dict[str, ObjectPose]:
+        """World-frame poses of every tracked object for the newest frame."""
+        self.update()
+        out = {}
+        for name, s in self._state.items():
+            out[name] = ObjectPose(name=name, T_world_obj=self.T_world_cam @ s.T_cam_obj,
+                                   confidence=float(s.confidence), lost=bool(s.lost), time_s=s.time_s)
+        return out
+
+    def _process(self, frame: RGBDFrame) -> None:
+        active = [n for n, s in self._state.items() if not s.lost]
+        if not active:
+            return
+        results = self._track(frame, {n: self._state[n].T_cam_obj for n in active})
+        for name, (T_cam_obj, confidence, ok) in results.items():
+            s = self._state[name]
+            s.time_s = frame.time_s
+            s.confidence = confidence
+            if ok:
+                s.T_cam_obj = T_cam_obj
+                s.bad_frames = 0
+            else:
+                # Keep the last trusted pose; a few bad frames in a row (occlusion) mean lost.
+                s.bad_frames += 1
+                if s.bad_frames >= self.lost_after_frames:
+                    s.lost = True
+
+    lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
+
+    @abstractmethod
+    def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict[str, tuple[NDArray, float, bool]]:
+        """New camera-frame pose, confidence and "evidence is good" for each active object."""
+
+
+def depth_agreement(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> tuple[float, float]:
+    """(inlier fraction, coverage) of a rendered model crop against the observed depth crop.
+
+    inlier fraction: of the model's pixels with an observed depth, how many lie within tol_m;
+    observed surfaces in front of the model (occluders, e.g. fingers) are not counted against it.
+    coverage: the fraction of model pixels that have any observed depth at all.
+    """
+    model = rendered_depth > 0
+    n_model = int(model.sum())
+    if n_model == 0:
+        return 0.0, 0.0
+    obs = model & (observed_depth > 0)
+    diff = observed_depth - rendered_depth
+    occluder = obs & (diff < -tol_m)
+    judged = obs & ~occluder
+    n_judged = int(judged.sum())
+    coverage = float(obs.sum()) / n_model
+    if n_judged < max(10, 0.05 * n_model):
+        return 0.0, coverage
+    inliers = int((judged & (np.abs(diff) < tol_m)).sum())
+    return inliers / n_judged, coverage
