@@ -92,8 +92,8 @@ def test_edge_target_by_hand() -> None:
 
     # Upright: M is the rim-level edge point d_o/2 out from the centre.
     assert edge_target(0.045, 0.05, 0.0) == pytest.approx((0.0225, 0.0))
-    # At beta0 M is centred and h - sqrt(h^2 + d_o^2/4) = 50 - 54.84 = -4.84 mm above the rim.
+    # At beta0 M is centred and h - sqrt(h^2 + d_o^2/4) = 50 - sqrt(3006.25) = 50 - 54.829 = -4.829 mm.
     beta0 = start_angle_rad(0.045, 0.05)
     off, height = edge_target(0.045, 0.05, beta0)
     assert off == pytest.approx(0.0, abs=1e-12)
-    assert height * 1e3 == pytest.approx(-4.84, abs=0.01)
+    assert height * 1e3 == pytest.approx(-4.829, abs=0.001)
