@@ -76,8 +76,171 @@ def demo(
 
 
 @app.command()
+def run(
+    object: str = typer.Option("large_circle", "--object", help="peg name"),
+    seed: int = typer.Option(0),
+    tracker: str = typer.Option("oracle", help="oracle (ground truth, upper bound); learned and icp: see issue 4"),
+    video: Optional[pathlib.Path] = typer.Option(None, help="write a video of the trial (.mp4 or .gif)"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
+    """Run one insertion trial (Algorithm 1) and print its result."""
+    from tightfit.experiments.trial import run_trial
+
+    try:
+        result = run_trial(object, seed, tracker=tracker, video=video)
+    except ValueError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2)
+    d = result.to_dict()
+    if as_json:
+        typer.echo(json.dumps(d, indent=2))
+    else:
+        for k in ("task", "seed", "tracker", "success", "reason", "planning_s", "total_s", "wall_s", "hand_actions",
+                  "depth_mm", "tilt_deg"):
+            typer.echo(f"{k:>13}: {d[k]}")
+    if video is not None:
+        typer.echo(f"wrote {video}")
+
+
+@app.command()
 def version() -> None:
     """Print the package version."""
     from tightfit import __version__
 
     typer.echo(__version__)
+
+
+# --- tracker: synthetic data, training, evaluation ----------------------------------------------
+tracker_app = typer.Typer(no_args_is_help=True, help="RGB-D pose tracker: generate data, train, evaluate.")
+app.add_typer(tracker_app, name="tracker")
+
+
+@tracker_app.command("generate")
+def tracker_generate(
+    out: pathlib.Path = typer.Option(pathlib.Path("data/tracker"), help="shard folder (resumable)"),
+    samples: int = typer.Option(24000, help="training pairs in all"),
+    seed: int = typer.Option(0),
+    shard_size: int = typer.Option(500),
+    worker: int = typer.Option(0, help="this process's index (run several for several cores)"),
+    workers: int = typer.Option(1, help="number of worker processes sharing the shards"),
+) -> None:
+    """Render synthetic training pairs (never from the workcell) into data shards."""
+    from tightfit.perception.synthetic import generate
+    from tightfit.sim.tracking_models import training_models
+
+    paths = generate(training_models(), out, samples, seed=seed, shard_size=shard_size,
+                     worker=worker, n_workers=workers)
+    typer.echo(f"{len(paths)} shards for worker {worker} in {out}")
+
+
+@tracker_app.command("train")
+def tracker_train(
+    data: pathlib.Path = typer.Option(pathlib.Path("data/tracker")),
+    out: pathlib.Path = typer.Option(pathlib.Path("data/tracker_run"), help="checkpoints and log (resumable)"),
+    minutes: float = typer.Option(15.0, help="wall-clock budget; training stops and saves after it"),
+    steps: int = typer.Option(100000, help="at most this many optimiser steps"),
+    batch: int = typer.Option(64),
+    seed: int = typer.Option(0),
+    export: Optional[pathlib.Path] = typer.Option(None, help="also write weights + manifest here"),
+) -> None:
+    """Train the two-stream network on the shards; resumes from out/checkpoint.pt."""
+    from tightfit.perception.train import TrainConfig, train
+
+    summary = train(TrainConfig(data_dir=str(data), out_dir=str(out), max_minutes=minutes, max_steps=steps,
+                                batch_size=batch, seed=seed), export_dir=export)
+    typer.echo(json.dumps(summary, indent=2))
+
+
+@tracker_app.command("eval")
+def tracker_eval(
+    weights: pathlib.Path = typer.Option(pathlib.Path("weights/tracker/tracknet.pt")),
+    data: pathlib.Path = typer.Option(pathlib.Path("data/tracker_val"), help="held-out synthetic shards"),
+    iterations: int = typer.Option(2, help="refinement steps per pair (prior re-rendered each step)"),
+    limit: int = typer.Option(1000, help="pairs to evaluate"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
+    """Errors of the network on held-out synthetic pairs (one and several refinement steps)."""
+    from tightfit.perception.train import evaluate_pairs
+    from tightfit.sim.tracking_models import training_models
+
+    result = evaluate_pairs(weights, data, training_models(), iterations=iterations, limit=limit)
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+    else:
+        for k, v in result.items():
+            typer.echo(f"{k}: {v}")
+
+
+# --- the hand model (tightfit.handmodel) ------------------------------------------------------------
+hand_app = typer.Typer(no_args_is_help=True, help="Object-agnostic within-hand manipulation model (paper III-B).")
+
+
+@hand_app.command("generate")
+def hand_generate(
+    out: pathlib.Path = typer.Option(pathlib.Path("data/hand"), help="folder for the transition chunks"),
+    transitions: int = typer.Option(200_000, help="total transitions"),
+    triangles: int = typer.Option(50, help="contact triangles (grasps)"),
+    workers: int = typer.Option(2, help="processes"),
+    seed: int = typer.Option(0),
+) -> None:
+    """Generate transition data from the equilibrium model (resumable: rerun to finish)."""
+    from tightfit.handmodel.datagen import DataConfig, generate
+
+    cfg = DataConfig(triangles=triangles, transitions=transitions, workers=workers, seed=seed)
+    result = generate(cfg, out)
+    (out / "generation.json").write_text(json.dumps(result, indent=2))
+    typer.echo(json.dumps(result, indent=2))
+
+
+@hand_app.command("train")
+def hand_train(
+    data: pathlib.Path = typer.Option(pathlib.Path("data/hand"), help="folder of transition chunks"),
+    out: pathlib.Path = typer.Option(pathlib.Path("weights/handmodel/g.pt"), help="weights file to write"),
+    epochs: int = typer.Option(60),
+    seed: int = typer.Option(0),
+) -> None:
+    """Train g on the transition data; writes the weights and weights/handmodel/manifest.json."""
+    from tightfit.handmodel.workflow import train_and_record
+
+    try:
+        manifest = train_and_record(data, out, epochs=epochs, seed=seed)
+    except FileNotFoundError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2)
+    typer.echo(json.dumps({k: v for k, v in manifest.items() if k != "evaluation"}, indent=2))
+
+
+@hand_app.command("eval")
+def hand_eval(
+    weights: pathlib.Path = typer.Option(pathlib.Path("weights/handmodel/g.pt"), help="weights file"),
+    equilibrium: bool = typer.Option(True, help="also check the equilibrium model against the simulated hand"),
+    as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
+) -> None:
+    """Transfer of g to the simulated hand (5 pegs and an unseen outline x 8 directions x 3 rates)."""
+    from tightfit.handmodel.workflow import evaluate_all
+
+    try:
+        result = evaluate_all(weights, equilibrium=equilibrium, progress=not as_json)
+    except (FileNotFoundError, ValueError) as err:  # WeightsMismatchError is a ValueError
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2)
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="g on the simulated hand (cosine of achieved vs desired rotation direction)")
+    for col in ["peg", "frac cos>=0.8", "mean cos", "min cos"] + [f"deg/s @ {r:.1f}" for r in result["transfer"]["rates_deg_s"]]:
+        table.add_column(col)
+    for name, row in result["transfer"]["table"].items():
+        table.add_row(name, f"{row['fraction_cos_ge_0_8']:.2f}", f"{row['mean_cos']:.3f}", f"{row['min_cos']:.3f}",
+                      *[f"{v['achieved_deg_s_mean']:.1f}" for v in row["per_rate_deg_s"].values()])
+    Console().print(table)
+    if "equilibrium_vs_sim" in result:
+        e = result["equilibrium_vs_sim"]
+        typer.echo(f"equilibrium vs sim: {e['grasps']} grasps, max fingertip error {e['max_fingertip_error_mm']:.2f} mm "
+                   f"at the grasp command, {e['rotation_max_fingertip_error_mm']:.2f} mm at +-{e['rotation_command_rad']} rad")
+
+
+app.add_typer(hand_app, name="hand")

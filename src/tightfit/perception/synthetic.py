@@ -276,6 +276,9 @@ class SceneGenerator:
                             "prior_rgb": p_rgb, "prior_depth": _rel(p_d, z0),
                             "dt": ddt.astype(np.float32), "dw": ddw.astype(np.float32),
                             "z0": np.float32(z0), "obj": np.int16(index[name]),
+                            "T_prior": T_prior.astype(np.float32),
+                            "K": np.array([K.fx, K.fy, K.cx, K.cy, K.width, K.height], np.float32),
+                            "win": np.array([win_p.u, win_p.v, win_p.side_px], np.float32),
                         }
 
 
@@ -287,7 +290,7 @@ def _rel(depth: np.ndarray, z0: float) -> np.ndarray:
 
 
 def write_shard(gen: SceneGenerator, path: pathlib.Path, n: int) -> None:
-    keys = ("obs_rgb", "obs_depth", "prior_rgb", "prior_depth", "dt", "dw", "z0", "obj")
+    keys = ("obs_rgb", "obs_depth", "prior_rgb", "prior_depth", "dt", "dw", "z0", "obj", "T_prior", "K", "win")
     buf = {k: [] for k in keys}
     it = gen.samples()
     for _ in range(n):

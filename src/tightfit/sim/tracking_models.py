@@ -81,3 +81,40 @@ def hole_model(profile: Profile | str, clearance_m: float | None = None) -> Obje
 def workcell_models(peg: Profile | str) -> tuple[ObjectModel, ObjectModel]:
     """(peg model, hole model) for one workcell task."""
     return peg_model(peg), hole_model(peg)
+
+
+TRAINING_PEGS = ("small_circle", "large_circle", "pear", "triangle", "rectangle")
+
+
+def random_outline(rng: np.random.Generator, name: str) -> Profile:
+    """A random convex outline 25-60 mm across (irregular: never a regular polygon)."""
+    from scipy.spatial import ConvexHull
+
+    while True:
+        n = int(rng.integers(6, 14))
+        a, b = rng.uniform(0.012, 0.03, 2)
+        th = rng.uniform(0, 2 * np.pi, n)
+        pts = np.column_stack([a * np.cos(th), b * np.sin(th)]) * rng.uniform(0.8, 1.0, (n, 1))
+        hull = pts[ConvexHull(pts).vertices]
+        try:
+            return Profile.from_outline(name, hull)
+        except ValueError:
+            continue
+
+
+def hexagon_profile(across_flats_m: float = 0.04) -> Profile:
+    """The unseen test object: a regular hexagon (no regular polygon is in the training set)."""
+    r = across_flats_m / np.sqrt(3.0)
+    th = np.arange(6) * np.pi / 3
+    return Profile.from_outline("hexagon", np.column_stack([r * np.cos(th), r * np.sin(th)]))
+
+
+def training_models(n_random: int = 4, seed: int = 0) -> list[ObjectModel]:
+    """The objects the default network is trained on: the five pegs, their holes and a few
+    random convex prisms (for generalisation to outlines it never saw)."""
+    models = [m for p in TRAINING_PEGS for m in workcell_models(p)]
+    rng = np.random.default_rng([seed, 77])
+    for i in range(n_random):
+        prof = random_outline(rng, f"random{i}")
+        models.append(peg_model(prof, height_m=float(rng.uniform(0.04, 0.09))))
+    return models

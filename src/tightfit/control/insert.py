@@ -1,0 +1,165 @@
+"""Algorithm 1: vision-driven object insertion, tying grasp, servo loops and spiral together.
+
+`insert(...)` runs the whole sequence on the robot interfaces and a tracker and returns an
+InsertionOutcome (the controller's own view: did the tracker see the peg seated, what did it
+take). Success for a benchmark is decided separately, from ground truth, by the evaluator.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tightfit.control.cartesian import CartesianArm
+from tightfit.control.hand_policy import HandPolicy, PatternPolicy
+from tightfit.control.planning import Box, JointPlanner, PlanningScene
+from tightfit.control.servo import (
+    EventLog,
+    ServoContext,
+    manipulation_point,
+    rotation_servo,
+    spiral_insertion,
+    translation_servo,
+)
+from tightfit.control.tracking import PoseTracker, poses_or_raise
+from tightfit.geometry.insertion import edge_target, manipulation_frame, start_angle_rad
+from tightfit.geometry.profiles import Profile
+from tightfit.robot import openhand
+from tightfit.robot.interfaces import Clock, Hand, Arm
+from tightfit.tasks.insertion import InsertionConfig
+
+HOLE_BLOCK_MARGIN_M = 0.02
+
+
+@dataclass(frozen=True)
+class PegModel:
+    """What the controller knows of the task objects: their CAD geometry, nothing else."""
+
+    profile: Profile
+    height_m: float
+    hole_depth_m: float
+    hole_clearance_m: float
+    peg_name: str
+    hole_name: str
+
+
+@dataclass
+class InsertionOutcome:
+    seated_by_tracker: bool
+    reason: str
+    planning_s: float
+    log: EventLog
+    wall_s: float
+    info: dict = field(default_factory=dict)
+
+
+class InsertionAborted(RuntimeError):
+    """The controller gives up (unreachable hole, peg too large for the hand...)."""
+
+
+def _down_with_x(x_world: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Flange orientation pointing down with flange x along a horizontal direction."""
+    x = np.array([x_world[0], x_world[1], 0.0])
+    x /= np.linalg.norm(x)
+    z = np.array([0.0, 0.0, -1.0])
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
+
+
+def flange_offset_for_grasp(width_m: float) -> float:
+    """Height of the flange above the fingertip contacts for a grasp of this width (palm down)."""
+    tips = [openhand.fingertip_at_contact(width_m, i) for i in range(openhand.N_FINGERS)]
+    return float(np.mean([t[2] for t in tips])) + openhand.PALM_THICKNESS_M
+
+
+def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegModel,
+           config: InsertionConfig, policy: HandPolicy | None = None) -> InsertionOutcome:
+    """Grasp the peg where the tracker sees it, tilt it, bring its edge into the hole, rotate it
+    upright with the hand and spiral it down until the tracker sees it seated."""
+    t_wall = time.perf_counter()
+    policy = policy or PatternPolicy()
+    frame = manipulation_frame(peg.profile)
+    d_o = frame.d_o_m
+    lo, hi = openhand.GRASP_WIDTH_RANGE_M
+    if not lo <= d_o <= hi:
+        raise InsertionAborted(f"peg too large for the hand: {d_o * 1e3:.1f} mm across pi_1 "
+                               f"(hand grasps {lo * 1e3:.0f}-{hi * 1e3:.0f} mm)")
+    T_peg0, T_hole0 = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
+    hole_box = Box(T_world_box=T_hole0 @ _translate(0, 0, peg.hole_depth_m / 2 - 0.005),
+                   half_size_m=np.array([peg.profile.max_width_m / 2 + HOLE_BLOCK_MARGIN_M] * 2
+                                        + [peg.hole_depth_m / 2 + 0.005]))
+    kin = arm.nominal_model()
+    planner = JointPlanner(kin, PlanningScene(boxes=[hole_box]))
+    cart = CartesianArm(arm, planner)
+    ctx = ServoContext(arm=cart, hand=hand, clock=clock, tracker=tracker, policy=policy,
+                       peg=peg.peg_name, hole=peg.hole_name, T_peg_M=frame.T_peg_M(),
+                       hole_depth_m=peg.hole_depth_m)
+    log = ctx.log
+
+    # --- grasp along pi_1 and lift -----------------------------------------------------
+    log.phase("grasp", clock.now())
+    pi1_world = T_peg0[:3, :2] @ frame.pi_1
+    R_grasp = _down_with_x(pi1_world)
+    top = T_peg0[:3, 3] + T_peg0[:3, 2] * peg.height_m
+    p_grasp = top + np.array([0.0, 0.0, flange_offset_for_grasp(d_o) - config.grasp_below_top_m])
+    hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
+    cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
+    cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
+    hand.set_actuators(openhand.grasp_command(d_o), 1.0)
+    log.hand_actions += 1
+    clock.sleep(0.3)
+    cart.move_by([0.0, 0.0, config.lift_m])
+
+    # --- tilt by beta0 in the hand (Alg. 2) -----------------------------------------------
+    h = peg.height_m - config.grasp_below_top_m
+    beta = config.beta0_rad if config.beta0_rad is not None else config.beta0_scale * start_angle_rad(d_o, h)
+    log.phase("rotate_beta0", clock.now())
+
+    def tilted(T_peg, T_hole):
+        pi1 = T_peg[:3, :2] @ frame.pi_1
+        pi1 = pi1 - (pi1 @ T_hole[:3, 2]) * T_hole[:3, 2]
+        pi1 /= np.linalg.norm(pi1)
+        return np.cos(beta) * T_hole[:3, 2] + np.sin(beta) * pi1
+
+    rotation_servo(ctx, tilted, config.rotation_tol_rad)
+
+    # --- move M above the hole (planned), then Alg. 3 down to delta_c ------------------------
+    log.phase("move_above", clock.now())
+    offset, height = edge_target(d_o, h, beta)
+    T_peg, T_hole = ctx.poses()
+    pi1_h = T_peg[:3, :2] @ frame.pi_1
+    pi1_in_hole = np.linalg.inv(T_hole[:3, :3]) @ pi1_h
+    pi1_in_hole[2] = 0.0
+    pi1_in_hole /= np.linalg.norm(pi1_in_hole)
+    target = np.array([0.0, 0.0, peg.hole_depth_m]) + offset * pi1_in_hole
+    p_M = manipulation_point(ctx, T_peg)
+    goal_M = (T_hole @ np.append(target, 1.0))[:3] + [0.0, 0.0, config.approach_above_m]
+    cart.plan_to(_pose(cart.T_cmd()[:3, :3], cart.T_cmd()[:3, 3] + (goal_M - p_M)))
+    log.phase("translation_servo", clock.now())
+    translation_servo(ctx, target, delta_c_m=height + config.delta_c_m, gamma_m=config.gamma_m,
+                      sigma_m=config.sigma_m)
+
+    # --- rotate upright to beta_f (Alg. 2), then spiral until seated --------------------------
+    log.phase("rotate_beta_f", clock.now())
+    rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad)
+    log.phase("spiral", clock.now())
+    seated = spiral_insertion(ctx, config.seated_tol_m, config.spiral_timeout_s, config.spiral_amplitude_rad,
+                              config.spiral_period_s, config.spiral_descend_m_s)
+    log.phase("done", clock.now())
+    return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
+                            planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
+                            info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o})
+
+
+def _translate(x: float, y: float, z: float) -> NDArray[np.float64]:
+    T = np.eye(4)
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+def _pose(R: NDArray[np.float64], p) -> NDArray[np.float64]:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, np.asarray(p, dtype=float)
+    return T

@@ -1,0 +1,114 @@
+"""One insertion trial: build the workcell for (task, seed), run Algorithm 1, judge from ground truth.
+
+A trial never crashes the process: every failure (timeout, drop, simulation error, unreachable
+hole, lost track) ends it with a reason.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+import traceback
+from dataclasses import dataclass
+
+import numpy as np
+
+from tightfit.control.insert import InsertionAborted, PegModel, insert
+from tightfit.control.planning import PlanningError
+from tightfit.control.tracking import TrackerLost
+from tightfit.geometry.profiles import Profile
+from tightfit.robot.wam import IKError
+from tightfit.sim.objects import HOLE_DEPTH_M, PEG_HEIGHT_M
+from tightfit.sim.workcell import SimulationError, Workcell, WorkcellConfig
+from tightfit.tasks.insertion import InsertionConfig, default_config
+
+SEATED_TOL_M = 1e-3
+UPRIGHT_TOL_RAD = np.radians(2.0)
+
+
+class TrialTimeout(RuntimeError):
+    pass
+
+
+@dataclass
+class TrialResult:
+    task: str
+    seed: int
+    tracker: str
+    success: bool
+    reason: str
+    planning_s: float
+    total_s: float  # simulated task time
+    wall_s: float
+    hand_actions: int
+    depth_mm: float  # how far the peg's bottom is below the rim at the end
+    tilt_deg: float
+    phases: list
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def make_tracker(kind: str, wc: Workcell):
+    if kind == "oracle":
+        from tightfit.experiments.oracle import OracleTracker
+
+        return OracleTracker(wc)
+    raise ValueError(f"unknown tracker {kind!r} (available now: oracle)")
+
+
+def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "oracle", profile: Profile | None = None,
+              clearance_m: float = 0.25e-3, config: InsertionConfig | None = None, video=None) -> TrialResult:
+    t_wall = time.perf_counter()
+    cfg = config or default_config(task)
+    wc = Workcell(WorkcellConfig(peg=task, profile=profile, seed=seed, clearance_m=clearance_m))
+    gt = wc.ground_truth()
+
+    def watchdog(w: Workcell) -> None:
+        if w.clock.now() > cfg.timeout_s:
+            raise TrialTimeout(f"no insertion within {cfg.timeout_s:.0f} s")
+
+    wc.add_observer(watchdog, 0.5)
+    if video is not None:
+        from tightfit.experiments.render import attach_video
+
+        writer = attach_video(wc, video)
+    trk = make_tracker(tracker, wc)
+    peg = PegModel(profile=wc.config.peg_profile, height_m=PEG_HEIGHT_M, hole_depth_m=HOLE_DEPTH_M,
+                   hole_clearance_m=clearance_m, peg_name=wc.peg_name, hole_name=wc.hole_name)
+    planning_s, actions, phases = 0.0, 0, []
+    try:
+        out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg)
+        reason = out.reason
+        planning_s, actions, phases = out.planning_s, out.log.hand_actions, out.log.phases
+    except TrialTimeout:
+        reason = "timeout"
+    except TrackerLost as err:
+        reason = f"tracker_lost: {err}"
+    except SimulationError:
+        reason = "sim_error"
+    except (IKError, PlanningError) as err:
+        reason = f"unreachable: {err}"
+    except InsertionAborted as err:
+        reason = f"aborted: {err}"
+    except Exception as err:  # a bug must not lose a sweep: record it
+        reason = f"error: {type(err).__name__}: {err}"
+        traceback.print_exc()
+    T_hp = gt.T_hole_peg()
+    depth_m = gt.insertion_depth_m()
+    tilt = gt.peg_tilt_rad()
+    success = bool(T_hp[2, 3] <= SEATED_TOL_M and tilt <= UPRIGHT_TOL_RAD
+                   and np.hypot(T_hp[0, 3], T_hp[1, 3]) < 2e-3)
+    if not success and reason in ("seated",):
+        reason = "not_seated"
+    in_hand = any(c[1].startswith("hand/") for c in gt.contacts_of(wc.peg_name))
+    if not success and not in_hand and depth_m < 0.005 and reason in ("spiral_timeout", "not_seated", "timeout"):
+        reason = "drop"
+    if video is not None:
+        writer.close()
+    result = TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=success,
+                         reason="success" if success else reason, planning_s=round(planning_s, 4),
+                         total_s=round(wc.clock.now(), 2), wall_s=round(time.perf_counter() - t_wall, 2),
+                         hand_actions=actions, depth_mm=round(depth_m * 1e3, 2),
+                         tilt_deg=round(float(np.degrees(tilt)), 2), phases=phases)
+    wc.close()
+    return result

@@ -1,0 +1,177 @@
+"""Initial pose estimation of objects standing on the table, as in the paper.
+
+RANSAC plane fit and removal, Euclidean clustering of what stands on the plane, then for each
+(cluster, model): FPFH + RANSAC global registration and an upright yaw sweep as candidates,
+point-to-plane ICP refinement of each, and the best fit kept. Objects are assigned to clusters
+greedily by fit quality. With `upright=True` (objects stand on the table) the result is
+snapped to stand on the fitted plane, which the paper's setting allows.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tightfit.perception.models import ObjectModel, PerceptionError
+from tightfit.perception.pointcloud import backproject, to_o3d, transform
+from tightfit.perception.se3 import make_T
+from tightfit.robot.interfaces import CameraIntrinsics, RGBDFrame
+
+
+@dataclass(frozen=True)
+class InitConfig:
+    stride: int = 2
+    plane_distance_m: float = 0.004
+    max_height_m: float = 0.15  # points higher above the table are not objects on it (the hand)
+    min_height_m: float = 0.004
+    voxel_m: float = 0.003
+    cluster_eps_m: float = 0.01
+    cluster_min_points: int = 60
+    yaw_candidates: int = 12
+    icp_distance_m: float = 0.008
+    fit_inlier_m: float = 0.003
+    min_fitness: float = 0.5
+    upright: bool = True
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class InitResult:
+    name: str
+    T_world_obj: NDArray[np.float64]
+    fitness: float  # fraction of the cluster's points within fit_inlier_m of the model
+    rmse_m: float
+    success: bool
+
+
+class InitialPoseEstimator:
+    def __init__(self, models: list[ObjectModel], config: InitConfig = InitConfig()) -> None:
+        if not models:
+            raise PerceptionError("no object models given")
+        self.models = models
+        self.config = config
+        rng = np.random.default_rng(config.seed)
+        self._model_clouds = {}
+        for m in models:
+            pts, normals = m.sample_surface(6000, rng)
+            pc = to_o3d(pts, normals).voxel_down_sample(config.voxel_m)
+            self._model_clouds[m.name] = pc
+
+    def estimate(self, frame: RGBDFrame, K: CameraIntrinsics, T_world_cam: NDArray) -> dict[str, InitResult]:
+        """World poses of the models found in this frame (success=False where none fits)."""
+        import open3d as o3d
+
+        cfg = self.config
+        pts_cam = backproject(frame.depth_m, K, cfg.stride)
+        if len(pts_cam) < 1000:
+            raise PerceptionError(f"depth frame has only {len(pts_cam)} valid points: nothing to estimate from")
+        pts = transform(np.asarray(T_world_cam, dtype=float), pts_cam)
+        pc = to_o3d(pts).voxel_down_sample(cfg.voxel_m)
+        o3d.utility.random.seed(cfg.seed)
+        plane, inliers = pc.segment_plane(cfg.plane_distance_m, 3, 500)
+        n = np.asarray(plane[:3], dtype=float)
+        d0 = float(plane[3]) / np.linalg.norm(n)
+        n /= np.linalg.norm(n)
+        if n[2] < 0:
+            n, d0 = -n, -d0
+        P = np.asarray(pc.points)
+        h = P @ n + d0
+        keep = (h > cfg.min_height_m) & (h < cfg.max_height_m)
+        objects = to_o3d(P[keep])
+        labels = np.asarray(objects.cluster_dbscan(cfg.cluster_eps_m, 8))
+        clusters = [np.asarray(objects.points)[labels == k] for k in range(labels.max() + 1)] if len(labels) else []
+        clusters = [c for c in clusters if len(c) >= cfg.cluster_min_points]
+        fits = []  # (score, model name, cluster index, T, fitness, rmse)
+        for ci, cl in enumerate(clusters):
+            for m in self.models:
+                T, fit, rmse = self._fit(m, cl, n, d0)
+                fits.append((fit - rmse / cfg.fit_inlier_m * 0.1, m.name, ci, T, fit, rmse))
+        fits.sort(key=lambda f: -f[0])
+        out, used = {}, set()
+        for score, name, ci, T, fit, rmse in fits:
+            if name in out or ci in used:
+                continue
+            out[name] = InitResult(name, T, fit, rmse, fit >= cfg.min_fitness)
+            used.add(ci)
+        for m in self.models:
+            if m.name not in out:
+                out[m.name] = InitResult(m.name, np.eye(4), 0.0, np.inf, False)
+        return out
+
+    def _fit(self, m: ObjectModel, cluster: NDArray, n: NDArray, d0: float) -> tuple[NDArray, float, float]:
+        import open3d as o3d
+
+        cfg = self.config
+        reg = o3d.pipelines.registration
+        src = to_o3d(cluster)
+        src.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * cfg.voxel_m, max_nn=20))
+        tgt = self._model_clouds[m.name]
+        # Registration runs observed -> model; its inverse is the object's pose.
+        candidates = []
+        feat_r = 5 * cfg.voxel_m
+        fs = reg.compute_fpfh_feature(src, o3d.geometry.KDTreeSearchParamHybrid(radius=feat_r, max_nn=60))
+        ft = reg.compute_fpfh_feature(tgt, o3d.geometry.KDTreeSearchParamHybrid(radius=feat_r, max_nn=60))
+        g = reg.registration_ransac_based_on_feature_matching(
+            src, tgt, fs, ft, True, 1.5 * cfg.voxel_m, reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(1.5 * cfg.voxel_m)],
+            reg.RANSACConvergenceCriteria(20000, 0.999))
+        candidates.append(np.asarray(g.transformation))
+        # Upright candidates: model standing on the plane under the cluster, yaw swept.
+        R_up = _rotation_z_to(n)
+        lowest = float(m.vertices[:, 2].min())
+        xy_c = cluster.mean(axis=0)
+        base = xy_c - n * (xy_c @ n + d0)  # cluster centre dropped onto the plane
+        for yaw in np.linspace(0, 2 * np.pi, cfg.yaw_candidates, endpoint=False):
+            R = R_up @ _rz(yaw)
+            t = base - R @ np.array([m.centre[0], m.centre[1], lowest])
+            T_world_obj = make_T(R, t)
+            candidates.append(np.linalg.inv(T_world_obj))
+        best = None
+        for T0 in candidates:
+            r = reg.registration_icp(src, tgt, cfg.icp_distance_m, T0, reg.TransformationEstimationPointToPlane(),
+                                     reg.ICPConvergenceCriteria(max_iteration=30))
+            r = reg.registration_icp(src, tgt, cfg.fit_inlier_m, r.transformation,
+                                     reg.TransformationEstimationPointToPlane(),
+                                     reg.ICPConvergenceCriteria(max_iteration=20))
+            score = r.fitness - r.inlier_rmse / cfg.fit_inlier_m * 0.1
+            if best is None or score > best[0]:
+                best = (score, np.asarray(r.transformation), r.fitness, r.inlier_rmse)
+        _, T_model_world, fit, rmse = best
+        T_world_obj = np.linalg.inv(T_model_world)
+        if cfg.upright:
+            T_world_obj = _snap_upright(T_world_obj, m, n, d0)
+        return T_world_obj, float(fit), float(rmse)
+
+
+def _rz(a: float) -> NDArray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rotation_z_to(n: NDArray) -> NDArray:
+    """A rotation taking the z axis onto n (minimal)."""
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, n)
+    s, c = np.linalg.norm(v), float(z @ n)
+    if s < 1e-9:
+        return np.eye(3)
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx * ((1 - c) / s**2)
+
+
+def _snap_upright(T: NDArray, m: ObjectModel, n: NDArray, d0: float, max_tilt_deg: float = 20.0) -> NDArray:
+    """Stand the object on the plane (z along n, lowest face on it) keeping its yaw and xy."""
+    tilt = np.degrees(np.arccos(np.clip(T[:3, 2] @ n, -1, 1)))
+    if tilt > max_tilt_deg:
+        return T  # not standing: leave the registration's answer alone
+    R_up = _rotation_z_to(n)
+    x = R_up.T @ T[:3, 0]
+    yaw = np.arctan2(x[1], x[0])
+    R = R_up @ _rz(yaw)
+    c_world = T[:3, :3] @ m.centre + T[:3, 3]
+    lowest = float(m.vertices[:, 2].min())
+    # Keep the centre's position along the plane, put the lowest face on the plane.
+    foot = c_world - n * (c_world @ n + d0)
+    t = foot - R @ np.array([m.centre[0], m.centre[1], lowest])
+    return make_T(R, t)

@@ -1,0 +1,158 @@
+"""The servo loops against a scripted fake world: a kinematic peg that obeys hand and arm commands.
+
+No physics and no simulator: the fake arm moves the flange exactly as commanded plus a fixed
+calibration error, the fake hand tilts the held peg in proportion to the tendon pattern, and a
+fake tracker reports the resulting poses. The loops must converge anyway.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tightfit.control.cartesian import CartesianArm
+from tightfit.control.hand_policy import PatternPolicy
+from tightfit.control.servo import ServoContext, rotation_servo, spiral_insertion, translation_servo
+from tightfit.control.tracking import TrackedPose, TrackerLost
+from tightfit.robot import openhand
+from tightfit.robot.interfaces import Arm, Clock, Hand
+from tightfit.robot.wam import WamKinematics, WamParams
+from tightfit.geometry.insertion import tilt_about
+
+
+class FakeClock(Clock):
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+    def sleep(self, d):
+        self.t += d
+
+
+class FakeArm(Arm):
+    """Goes exactly where commanded, but the world is offset from the nominal model by 15 mm."""
+
+    ERROR_M = np.array([0.012, -0.008, -0.005])
+
+    def __init__(self, clock):
+        self.kin = WamKinematics(WamParams.nominal())
+        T = np.eye(4)
+        T[:3, :3] = np.diag([-1.0, 1.0, -1.0])
+        T[:3, 3] = [0.55, 0.0, 0.25]
+        self.q = self.kin.ik(T, q_init=np.array([0.0, 0.6, 0.0, 2.0, 0.0, 0.5, 0.0]))
+        self.clock = clock
+
+    dof = 7
+
+    def joint_positions(self):
+        return self.q.copy()
+
+    def nominal_model(self):
+        return self.kin
+
+    def command_joint_positions(self, q_target):
+        self.q = np.asarray(q_target, float)
+
+    def execute(self, trajectory, duration_s, settle_s=0.3):
+        self.q = np.asarray(trajectory, float)[-1]
+        self.clock.sleep(duration_s + settle_s)
+
+    def T_world_flange(self):
+        T = self.kin.fk(self.q)
+        T[:3, 3] += self.ERROR_M
+        return T
+
+
+class FakeHand(Hand):
+    """Tilts the peg in the palm frame by K * (pattern coordinates of the command change)."""
+
+    K = 2.5  # rad of object roll per rad of pattern offset
+
+    def __init__(self, clock):
+        self.a = openhand.grasp_command(0.045)
+        self.a0 = self.a.copy()
+        self.clock = clock
+
+    n_actuators = 3
+    actuator_range = (np.zeros(3), np.full(3, 2.9))
+
+    def commanded(self):
+        return self.a.copy()
+
+    def set_actuators(self, a, duration_s=0.2):
+        self.a = np.asarray(a, float)
+        self.clock.sleep(duration_s)
+
+    def R_palm_peg(self):
+        d = self.a - self.a0
+        px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
+        cx, cy = d @ px / (px @ px), d @ py / (py @ py)
+        return tilt_about([1, 0], self.K * cx) @ tilt_about([0, 1], self.K * cy)
+
+
+class FakeWorld:
+    """Peg held 120 mm below the flange; hole on the table; a tracker that reports both."""
+
+    def __init__(self):
+        self.clock = FakeClock()
+        self.arm = FakeArm(self.clock)
+        self.hand = FakeHand(self.clock)
+        self.T_world_hole = np.eye(4)
+        self.T_world_hole[:3, 3] = [0.56, 0.01, 0.01]
+        self.lost = False
+
+    def T_world_peg(self):
+        T_f = self.arm.T_world_flange()
+        T = np.eye(4)
+        # The peg hangs below the flange, upright until the hand rolls it (in the palm frame).
+        T[:3, :3] = T_f[:3, :3] @ self.hand.R_palm_peg() @ T_f[:3, :3].T
+        T[:3, 3] = T_f[:3, 3] + np.array([0.0, 0.0, -0.12])
+        return T
+
+    def get_poses(self):
+        return {"peg": TrackedPose(self.T_world_peg(), lost=self.lost), "hole": TrackedPose(self.T_world_hole)}
+
+
+def _ctx(world: FakeWorld) -> ServoContext:
+    return ServoContext(arm=CartesianArm(world.arm), hand=world.hand, clock=world.clock, tracker=world,
+                        policy=PatternPolicy(), peg="peg", hole="hole", T_peg_M=np.eye(4), hole_depth_m=0.025)
+
+
+@pytest.mark.parametrize("axis", [np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.6, 0.8, 0.0])])
+def test_rotation_servo_reaches_a_tilt(axis) -> None:
+    world = FakeWorld()
+    ctx = _ctx(world)
+    target = tilt_about(axis[:2], np.radians(12)) @ np.array([0.0, 0.0, 1.0])
+    err = rotation_servo(ctx, lambda T_peg, T_hole: target, tol_rad=np.radians(1.0))
+    assert err <= np.radians(1.0)
+    assert 0 < ctx.log.hand_actions < 60
+    assert np.degrees(np.arccos(world.T_world_peg()[:3, 2] @ target)) <= 1.0
+
+
+def test_translation_servo_aligns_despite_the_arm_error() -> None:
+    world = FakeWorld()
+    ctx = _ctx(world)
+    dz = translation_servo(ctx, np.array([0.0, 0.0, 0.025]), delta_c_m=0.002, gamma_m=0.0008, sigma_m=0.002)
+    p = world.T_world_peg()[:3, 3]
+    top = world.T_world_hole[:3, 3] + [0, 0, 0.025]
+    assert dz <= 0.002 and p[2] - top[2] == pytest.approx(dz, abs=1e-9)
+    assert np.all(np.abs(p[:2] - top[:2]) <= 0.0008 + 1e-9)  # aligned to gamma, not to the model
+    assert ctx.log.arm_steps > 10
+
+
+def test_spiral_stops_when_seated_and_times_out_otherwise() -> None:
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0005]  # peg already at the floor
+    ctx = _ctx(world)
+    assert spiral_insertion(ctx, 0.001, timeout_s=5, amplitude_rad=0.02, period_s=2, descend_m_s=0.004)
+    world.T_world_hole[:3, 3] -= [0, 0, 0.5]  # far below: never seated
+    assert not spiral_insertion(ctx, 0.001, timeout_s=2, amplitude_rad=0.02, period_s=2, descend_m_s=0.004)
+    assert world.clock.now() >= 2.0
+
+
+def test_lost_tracker_ends_the_loop_with_a_reason() -> None:
+    world = FakeWorld()
+    world.lost = True
+    with pytest.raises(TrackerLost, match="peg"):
+        rotation_servo(_ctx(world), lambda a, b: np.array([0, 0, 1.0]), tol_rad=0.01)
