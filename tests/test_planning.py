@@ -33,14 +33,14 @@ def test_table_and_boxes_make_states_invalid() -> None:
 def test_plan_around_a_wall_is_collision_free_and_timed() -> None:
     q_goal = KIN.ik(_down([0.5, 0.35, 0.4]), q_init=Q_READY)
     wall = Box(T_world_box=_down([0.55, 0.17, 0.35]), half_size_m=np.array([0.12, 0.02, 0.12]))
-    planner = JointPlanner(KIN, PlanningScene(boxes=[wall]), seed=1)
+    planner = JointPlanner(KIN, PlanningScene(boxes=[wall]))
     path = planner.plan(Q_READY, q_goal, time_limit_s=2.0)
     np.testing.assert_allclose(path[0], Q_READY, atol=1e-9)
     np.testing.assert_allclose(path[-1], q_goal, atol=1e-9)
     # Every way-point and the segments between them are valid in the planner's scene.
     fine = np.concatenate([np.linspace(a, b, 10) for a, b in zip(path[:-1], path[1:])])
     assert all(planner.is_valid(q) for q in fine)
-    assert 0 < planner.last_planning_time_s < 2.0
+    assert planner.last_planning_time_s > 0  # measured; speed targets live in benchmarks
 
 
 def test_goal_in_collision_is_refused() -> None:

@@ -19,12 +19,17 @@ from ompl import util as ou
 from tightfit.robot.wam import DOF, IKError, WamKinematics
 
 ou.setLogLevel(ou.LOG_WARN)
+# OMPL's random generator is process-wide and can be seeded once, before its first use: fix it
+# here so a process's plans are reproducible. Straight-line moves, the common case near the
+# task, skip the sampler altogether.
+ou.RNG.setSeed(1)
 
 LINK_SPHERE_RADIUS_M = 0.06
 HAND_SPHERE_RADIUS_M = 0.09  # palm and fingers around the flange axis
 HAND_REACH_M = 0.14  # flange to fingertips along the flange z axis
 TABLE_MARGIN_M = 0.01
 DEFAULT_PLAN_TIME_S = 0.5
+SIMPLIFY_TIME_S = 0.05  # shortcutting beyond this buys little and costs Python collision checks
 INTERPOLATED_STATES = 40
 
 
@@ -53,8 +58,7 @@ class PlanningScene:
     ignore_table_below_flange_m: float = 0.0  # allow the tool near the table (grasping)
 
 
-def _link_spheres(kin: WamKinematics, q: NDArray[np.float64]) -> list[tuple[NDArray, float]]:
-    frames = kin.frames(q)
+def _link_spheres(frames: list[NDArray[np.float64]]) -> list[tuple[NDArray, float]]:
     pts = []
     origins = [f[:3, 3] for f in frames]
     for a, b in zip(origins[2:-1], origins[3:]):  # upper arm, forearm, wrist
@@ -68,7 +72,7 @@ def _link_spheres(kin: WamKinematics, q: NDArray[np.float64]) -> list[tuple[NDAr
 class JointPlanner:
     """RRTConnect in the 7-D joint space of the nominal arm, within its joint limits."""
 
-    def __init__(self, kinematics: WamKinematics, scene: PlanningScene | None = None, seed: int = 0):
+    def __init__(self, kinematics: WamKinematics, scene: PlanningScene | None = None):
         self.kin = kinematics
         self.scene = scene or PlanningScene()
         self.space = ob.RealVectorStateSpace(DOF)
@@ -77,28 +81,30 @@ class JointPlanner:
             bounds.setLow(i, float(kinematics.lower[i]))
             bounds.setHigh(i, float(kinematics.upper[i]))
         self.space.setBounds(bounds)
-        self.space.setLongestValidSegmentFraction(0.002)  # ~0.02 rad checks: no tunnelling
-        ou.RNG.setSeed(int(seed) + 1)  # reproducible plans for a seed
+        self.space.setLongestValidSegmentFraction(0.004)  # ~0.045 rad checks: no tunnelling past 6 cm spheres
         self.last_planning_time_s = 0.0
 
-    def spheres(self, q: NDArray[np.float64]) -> list[tuple[NDArray, float]]:
-        """Collision spheres of the arm and the tool at q (world frame)."""
-        T = self.kin.fk(q)
+    def spheres(self, q: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        """Collision spheres of the arm and the tool at q: centres (N x 3, world) and radii."""
+        frames = self.kin.frames(q)
+        T = frames[-1]  # the flange
         tool = [(T[:3, :3] @ c + T[:3, 3], r) for c, r in self.scene.tool_spheres]
-        return _link_spheres(self.kin, q) + tool
+        allsph = _link_spheres(frames) + tool
+        return np.array([c for c, _ in allsph]), np.array([r for _, r in allsph])
 
     def is_valid(self, q: NDArray[np.float64]) -> bool:
         q = np.asarray(q, dtype=float)
         if np.any(q < self.kin.lower) or np.any(q > self.kin.upper):
             return False
-        for c, r in self.spheres(q):
-            if c[2] - r < self.scene.table_z_m + TABLE_MARGIN_M:
+        centres, radii = self.spheres(q)
+        if np.any(centres[:, 2] - radii < self.scene.table_z_m + TABLE_MARGIN_M):
+            return False
+        for box in self.scene.boxes:
+            T_inv = np.linalg.inv(box.T_world_box)  # boxes are few; the inverse is cheap
+            local = centres @ T_inv[:3, :3].T + T_inv[:3, 3]
+            outside = np.maximum(np.abs(local) - box.half_size_m, 0.0)
+            if np.any(np.linalg.norm(outside, axis=1) < radii):
                 return False
-            for box in self.scene.boxes:
-                p = np.linalg.inv(box.T_world_box) @ np.append(c, 1.0)
-                d = np.abs(p[:3]) - box.half_size_m
-                if np.linalg.norm(np.maximum(d, 0.0)) < r:
-                    return False
         return True
 
     def plan(self, q_start: NDArray[np.float64], q_goal: NDArray[np.float64],
@@ -124,7 +130,7 @@ class JointPlanner:
         if not solved or not ss.haveExactSolutionPath():
             self.last_planning_time_s = time.perf_counter() - t0
             raise PlanningError(f"RRTConnect found no path in {time_limit_s:.2f} s")
-        ss.simplifySolution()
+        ss.simplifySolution(SIMPLIFY_TIME_S)
         path = ss.getSolutionPath()
         path.interpolate(INTERPOLATED_STATES)
         out = np.array([[path.getState(k)[i] for i in range(DOF)] for k in range(path.getStateCount())])

@@ -135,6 +135,10 @@ class HandModel:
             self.centre_triangle = check_triangle(centre_triangle_m)
         else:
             self.centre_triangle = centre_triangle(triangle_m)
+        if np.any(self.centre_triangle < 2.0 * oh.FINGERTIP_RADIUS_M):
+            raise UnreachableTriangleError(
+                f"centre triangle {np.round(self.centre_triangle * 1e3, 2).tolist()} mm: the fingertip spheres "
+                f"(radius {oh.FINGERTIP_RADIUS_M * 1e3:.0f} mm) would overlap")
         c0 = self.reach()  # raises UnreachableTriangleError
         self.triangle = contact_triangle(contact_points(fingertip_centres(c0)))
         self._q_reach = c0

@@ -15,6 +15,12 @@ from numpy.typing import NDArray
 
 from tightfit.perception.models import ObjectModel, PerceptionError
 from tightfit.perception.pointcloud import backproject, to_o3d, transform
+
+
+def _quiet_open3d() -> None:
+    import open3d as o3d
+
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
 from tightfit.perception.se3 import make_T
 from tightfit.robot.interfaces import CameraIntrinsics, RGBDFrame
 
@@ -62,6 +68,7 @@ class InitialPoseEstimator:
         """World poses of the models found in this frame (success=False where none fits)."""
         import open3d as o3d
 
+        _quiet_open3d()
         cfg = self.config
         pts_cam = backproject(frame.depth_m, K, cfg.stride)
         if len(pts_cam) < 1000:

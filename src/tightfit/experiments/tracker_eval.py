@@ -1,0 +1,152 @@
+"""Held-out tracking sequences in the workcell and the tracker metrics.
+
+A sequence: the peg stands on the table, its hole too; at t=0 the initial pose estimate starts
+the trackers; the scripted hand then grasps the peg (fingers close over it), lifts it, carries
+it over the hole, tilts and lowers it as for an insertion, circles and lifts again. The hole
+stays put. Every camera frame (30 Hz of simulated time) each tracker under test updates, and
+the ground truth is recorded next to its estimates. Ground truth is read here only to score.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from tightfit.geometry.profiles import Profile
+from tightfit.perception.init_pose import InitialPoseEstimator
+from tightfit.perception.models import ObjectModel
+from tightfit.perception.se3 import pose_error, so3_exp
+from tightfit.perception.tracker import Tracker
+from tightfit.sim.scripted import scripted_grasp
+from tightfit.sim.tracking_models import workcell_models
+from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+
+@dataclass
+class Recording:
+    """Per-frame ground truth and estimates of one sequence."""
+
+    times_s: list[float] = field(default_factory=list)
+    truth: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    est: dict[str, dict[str, list[np.ndarray]]] = field(default_factory=dict)  # tracker -> obj -> poses
+    lost: dict[str, dict[str, list[bool]]] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)  # tracker -> wall time in updates
+    frames: dict[str, int] = field(default_factory=dict)
+
+
+def init_errors(est: dict, truth: dict, models: dict[str, ObjectModel]) -> dict[str, dict]:
+    out = {}
+    for name, r in est.items():
+        m = models[name]
+        t, rot = pose_error(r.T_world_obj, truth[name], list(m.symmetries), m.axis_symmetric)
+        out[name] = {"trans_mm": round(t * 1e3, 3), "rot_deg": round(float(np.degrees(rot)), 3),
+                     "fitness": round(r.fitness, 3), "success": bool(r.success)}
+    return out
+
+
+def run_sequence(peg: str | Profile, trackers: dict[str, type], seed: int, duration_s: float = 20.0,
+                 tracker_kwargs: dict | None = None) -> tuple[Recording, dict]:
+    """Run one held-out sequence with each tracker class (given the same initial estimate)."""
+    profile = peg if isinstance(peg, Profile) else None
+    cfg = WorkcellConfig(peg=peg if isinstance(peg, str) else "large_circle", profile=profile, seed=seed)
+    wc = Workcell(cfg)
+    peg_m, hole_m = workcell_models(cfg.peg_profile)
+    models = {peg_m.name: peg_m, hole_m.name: hole_m}
+    cam, clock = wc.robot.camera, wc.robot.clock
+    gt = wc.ground_truth()
+    t0 = time.perf_counter()
+    est = InitialPoseEstimator([peg_m, hole_m]).estimate(cam.latest_frame(), cam.intrinsics, cam.T_world_cam)
+    init_s = time.perf_counter() - t0
+    truth0 = {peg_m.name: gt.T_world_peg(), hole_m.name: gt.T_world_hole()}
+    info = {"init_pose": init_errors(est, truth0, models), "init_seconds": round(init_s, 2)}
+    start = {n: r.T_world_obj for n, r in est.items()}
+    inst: dict[str, Tracker] = {}
+    for tname, cls in trackers.items():
+        tr = cls(cam, clock, [peg_m, hole_m], **(tracker_kwargs or {}).get(tname, {}))
+        tr.initialize(start)
+        inst[tname] = tr
+    rec = Recording(truth={n: [] for n in models}, est={t: {n: [] for n in models} for t in inst},
+                    lost={t: {n: [] for n in models} for t in inst}, seconds={t: 0.0 for t in inst},
+                    frames={t: 0 for t in inst})
+    last_tick = [-1]
+
+    def observe(_wc):
+        frame = cam.latest_frame()
+        tick = int(round(frame.time_s * cam.frame_rate_hz))
+        if tick == last_tick[0] or clock.now() > duration_s:
+            return
+        last_tick[0] = tick
+        rec.times_s.append(frame.time_s)
+        rec.truth[peg_m.name].append(gt.T_world_peg())
+        rec.truth[hole_m.name].append(gt.T_world_hole())
+        for tname, tr in inst.items():
+            a = time.perf_counter()
+            tr.update()
+            rec.seconds[tname] += time.perf_counter() - a
+            rec.frames[tname] += 1
+            for n, p in tr.get_poses().items():
+                rec.est[tname][n].append(p.T_world_obj)
+                rec.lost[tname][n].append(p.lost)
+
+    wc.add_observer(observe, wc.model.opt.timestep)
+    observe(wc)
+    _carry_motion(wc, duration_s)
+    info["frames"] = len(rec.times_s)
+    info["sim_seconds"] = round(clock.now(), 2)
+    wc.close()
+    return rec, info
+
+
+def _carry_motion(wc: Workcell, duration_s: float) -> None:
+    """Grasp, lift, carry over the hole, tilt and lower, circle, lift; then wait to duration_s."""
+    clock = wc.robot.clock
+    mover, at, R = scripted_grasp(wc)
+    gt = wc.ground_truth()
+    peg_at_grasp = gt.T_world_peg()[:3, 3]
+    off = at - peg_at_grasp  # flange relative to the peg's base, world axes
+    hole = gt.T_world_hole()[:3, 3]
+    steps = [
+        (at + [0, 0, 0.12], R, 2.0),
+        (hole + off + [0, 0, 0.06], R, 2.5),
+        (hole + off + [0, 0, 0.035], so3_exp([np.radians(10), 0, 0]) @ R, 1.5),
+        (hole + off + [0.01, 0.0, 0.03], so3_exp([np.radians(10), np.radians(5), 0]) @ R, 1.0),
+        (hole + off + [0.0, 0.01, 0.03], so3_exp([0, np.radians(8), 0]) @ R, 1.0),
+        (hole + off + [0, 0, 0.08], R, 1.5),
+    ]
+    for p, Rg, d in steps:
+        if clock.now() >= duration_s:
+            return
+        mover.move_to(p, Rg, duration_s=d, n=4)
+    if clock.now() < duration_s:
+        clock.sleep(duration_s - clock.now())
+
+
+# --- metrics -----------------------------------------------------------------------------------
+def _auc(dist_m: np.ndarray, max_m: float = 0.1) -> float:
+    """Area under the accuracy-threshold curve on [0, max_m], in percent (YCB-Video style)."""
+    thr = np.linspace(0.0, max_m, 1001)
+    acc = (dist_m[None, :] <= thr[:, None]).mean(axis=1)
+    return float(np.trapezoid(acc, thr) / max_m * 100.0)
+
+
+def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points: int = 500) -> dict:
+    pts, _ = model.sample_surface(n_points, np.random.default_rng(0))
+    truth = rec.truth[model.name]
+    est = rec.est[tracker][model.name]
+    te, re, add, adds = [], [], [], []
+    for Te, Tt in zip(est, truth):
+        t, r = pose_error(Te, Tt, list(model.symmetries), model.axis_symmetric)
+        te.append(t)
+        re.append(np.degrees(r))
+        pe = pts @ Te[:3, :3].T + Te[:3, 3]
+        pt = pts @ Tt[:3, :3].T + Tt[:3, 3]
+        add.append(np.linalg.norm(pe - pt, axis=1).mean())
+        adds.append(cKDTree(pe).query(pt)[0].mean())
+    te, re = np.array(te) * 1e3, np.array(re)
+    lost = np.array(rec.lost[tracker][model.name])
+    return {"trans_mean_mm": round(float(te.mean()), 3), "trans_p95_mm": round(float(np.percentile(te, 95)), 3),
+            "rot_mean_deg": round(float(re.mean()), 3), "rot_p95_deg": round(float(np.percentile(re, 95)), 3),
+            "add_auc": round(_auc(np.array(add)), 2), "adds_auc": round(_auc(np.array(adds)), 2),
+            "lost": int(lost.any()), "lost_frames": int(lost.sum()), "frames": int(len(te))}

@@ -1,0 +1,81 @@
+"""The learned tracker: se(3)-TrackNet-style refinement of each object's pose every frame.
+
+Per frame and object: the crop window comes from the previous pose, the observed crop is cut
+from the frame, the model is rendered at the previous pose in the same window and the network
+predicts the relative motion; `iterations` > 1 re-renders the prior at the new pose and refines
+again against the same observed crop. All objects go through the network as one batch.
+Confidence is the depth agreement of the model rendered at the new pose with the frame; an
+optional gated ICP polish is kept only where it improves that agreement (DESIGN.md).
+"""
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from tightfit.perception.models import ObjectModel, PerceptionError
+from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
+from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
+from tightfit.perception.se3 import apply_delta
+from tightfit.perception.synthetic import _rel
+from tightfit.perception.tracker import Tracker, depth_agreement
+from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
+
+DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
+MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
+
+
+class LearnedTracker(Tracker):
+    """Tracks several objects with one network for all (the rendered prior carries the object)."""
+
+    def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
+                 weights: str | pathlib.Path | None = None, iterations: int = 2, threads: int = 2) -> None:
+        super().__init__(camera, clock, models)
+        from tightfit.perception.train import load_network
+
+        path = pathlib.Path(weights) if weights is not None else DEFAULT_WEIGHTS
+        if not path.exists():
+            raise PerceptionError(f"no tracker weights at {path}: train with `tightfit tracker train`")
+        torch.set_num_threads(threads)
+        self.net = load_network(path)
+        self.iterations = iterations
+        self.renderer = PriorRenderer(models)
+
+    def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
+        K = self.camera.intrinsics
+        out, items = {}, []
+        for name, T in T_cam_prev.items():
+            m = self.models[name]
+            try:
+                win = crop_window_for(T, m, K)
+            except ValueError:
+                out[name] = (T, 0.0, False)
+                continue
+            if not (0 <= win.u < K.width and 0 <= win.v < K.height):
+                out[name] = (T, 0.0, False)  # out of view: nothing to track it with
+                continue
+            o_rgb, o_d = crop_observed(frame.rgb, frame.depth_m, win)
+            z0 = float((T[:3, :3] @ m.centre + T[:3, 3])[2])
+            items.append([name, T, win, z0, o_rgb, o_d])
+        if not items:
+            return out
+        obs = to_input(np.stack([it[4] for it in items]), np.stack([_rel(it[5], it[3]) for it in items]))
+        for _ in range(self.iterations):
+            rgbs, deps = [], []
+            for it in items:
+                p_rgb, p_d, _ = self.renderer.render(it[0], it[1], K, it[2])
+                rgbs.append(p_rgb)
+                deps.append(_rel(p_d, it[3]))
+            with torch.inference_mode():
+                pt, pr = self.net(to_input(np.stack(rgbs), np.stack(deps)), obs)
+            pt, pr = pt.numpy() * MAX_TRANS_M, pr.numpy() * MAX_ROT_RAD
+            for k, it in enumerate(items):
+                it[1] = apply_delta(it[1], pt[k], pr[k])
+        for it in items:
+            name, T, win, _, _, o_d = it
+            _, d_new, _ = self.renderer.render(name, T, K, win)
+            agree, _ = depth_agreement(d_new, o_d)
+            out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
+        return out
