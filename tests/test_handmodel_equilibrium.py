@@ -66,8 +66,10 @@ def test_rotation_patterns_turn_the_object_frame_the_documented_way(grasp, axis,
 def test_unreachable_and_malformed_inputs_raise_named_errors(grasp):
     with pytest.raises(UnreachableTriangleError, match="cannot form"):
         HandModel([0.25, 0.25, 0.25])  # far wider than the fingers reach
+    with pytest.raises(UnreachableTriangleError, match="cannot form"):
+        HandModel([0.16, 0.16, 0.02])  # two pads 2 cm apart, the third 16 cm away
     with pytest.raises(UnreachableTriangleError):
-        HandModel([0.004, 0.004, 0.004])  # the pads would overlap
+        HandModel([0.001, 0.001, 0.001])  # the pad spheres would overlap
     with pytest.raises(ContactTriangleError):
         HandModel([0.02, 0.02, 0.05])  # not a triangle
     model, _ = grasp

@@ -84,3 +84,17 @@ def test_bad_triangles_are_refused(bad):
 def test_degenerate_points_have_no_frame():
     with pytest.raises(ContactTriangleError):
         object_frame([[0, 0, 0], [0.01, 0, 0], [0.01, 0, 0]])
+
+
+def test_model_modules_do_not_import_the_simulator():
+    # The controller imports tightfit.handmodel: only the evaluation modules may see the sim.
+    import ast
+    import pathlib
+
+    pkg = pathlib.Path(__file__).resolve().parents[1] / "src" / "tightfit" / "handmodel"
+    for name in ("__init__", "geometry", "equilibrium", "policy", "datagen"):
+        tree = ast.parse((pkg / f"{name}.py").read_text())
+        mods = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+        mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        assert not [m for m in mods if m.startswith("tightfit.sim") or m == "mujoco"
+                    or m.startswith("tightfit.handmodel.simrig") or m.startswith("tightfit.handmodel.evaluate")], name

@@ -198,12 +198,13 @@ def hand_train(
     out: pathlib.Path = typer.Option(pathlib.Path("weights/handmodel/g.pt"), help="weights file to write"),
     epochs: int = typer.Option(60),
     seed: int = typer.Option(0),
+    evaluate: bool = typer.Option(True, help="record the transfer table on the simulated hand in the manifest"),
 ) -> None:
     """Train g on the transition data; writes the weights and weights/handmodel/manifest.json."""
     from tightfit.handmodel.workflow import train_and_record
 
     try:
-        manifest = train_and_record(data, out, epochs=epochs, seed=seed)
+        manifest = train_and_record(data, out, epochs=epochs, seed=seed, evaluate=evaluate)
     except FileNotFoundError as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2)

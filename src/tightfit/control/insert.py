@@ -31,6 +31,7 @@ from tightfit.robot.interfaces import Clock, Hand, Arm
 from tightfit.tasks.insertion import InsertionConfig
 
 HOLE_BLOCK_MARGIN_M = 0.02
+REGRASP_LIFT_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -107,9 +108,29 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
     cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
     cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
-    hand.set_actuators(openhand.grasp_command(d_o), 1.0)
+    grasp = openhand.grasp_command(d_o)
+    hand.set_actuators(grasp, 1.0)
     log.hand_actions += 1
     clock.sleep(0.3)
+    # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
+    # see with the tracker where the peg sits relative to where the nominal model says the palm
+    # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
+    for _ in range(config.regrasps):
+        cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
+        T_peg, _ = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
+        T_cmd = cart.T_cmd()
+        expected = T_cmd[:3, 3] - np.array([0.0, 0.0, flange_offset_for_grasp(d_o) - config.grasp_below_top_m
+                                             + peg.height_m])
+        error = T_peg[:3, 3] - expected
+        cart.move_by([0.0, 0.0, -REGRASP_LIFT_M + 0.002], settle_s=0.3)
+        hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
+        log.hand_actions += 1
+        cart.move_by([0.0, 0.0, 0.03])
+        cart.move_by([error[0], error[1], 0.0], settle_s=0.3)
+        cart.move_by([0.0, 0.0, -0.03 + error[2]], settle_s=0.5)
+        hand.set_actuators(grasp, 1.0)
+        log.hand_actions += 1
+        clock.sleep(0.3)
     cart.move_by([0.0, 0.0, config.lift_m])
 
     # --- tilt by beta0 in the hand (Alg. 2) -----------------------------------------------
@@ -123,7 +144,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         pi1 /= np.linalg.norm(pi1)
         return np.cos(beta) * T_hole[:3, 2] + np.sin(beta) * pi1
 
-    rotation_servo(ctx, tilted, config.rotation_tol_rad)
+    rotation_servo(ctx, tilted, config.rotation_tol_rad, max_actions=config.max_rotation_actions)
 
     # --- move M above the hole (planned), then Alg. 3 down to delta_c ------------------------
     log.phase("move_above", clock.now())
@@ -143,7 +164,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
 
     # --- rotate upright to beta_f (Alg. 2), then spiral until seated --------------------------
     log.phase("rotate_beta_f", clock.now())
-    rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad)
+    rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad, max_actions=config.max_rotation_actions)
     log.phase("spiral", clock.now())
     seated = spiral_insertion(ctx, config.seated_tol_m, config.spiral_timeout_s, config.spiral_amplitude_rad,
                               config.spiral_period_s, config.spiral_descend_m_s)

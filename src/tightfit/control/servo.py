@@ -119,25 +119,47 @@ def translation_servo(ctx: ServoContext, target_in_hole: NDArray[np.float64], de
 
 
 def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, amplitude_rad: float,
-                     period_s: float, descend_m_s: float, action_s: float = 0.2) -> bool:
+                     period_s: float, descend_m_s: float, action_s: float = 0.2,
+                     centring_gain: float = 0.5, max_centring_step_m: float = 0.001,
+                     upright_gain_per_s: float = 2.0, max_preload_m: float = 0.004) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
+    The arm also keeps the peg's axis over the hole's centre (a proportional step on the
+    tracked xy error each action), since the compliant arm drifts as contact forces change.
+    The arm only goes down while the peg follows: the commanded descent may run at most
+    max_preload ahead of the tracked one (through the arm's compliance that is a bounded push,
+    instead of an ever-growing one that would pop the peg out of the fingers).
     Ends when the tracker sees the peg within seated_tol of full depth (True) or on timeout.
     """
     t0 = ctx.clock.now()
+    commanded_descent = 0.0
+    depth0 = None
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
     while ctx.clock.now() - t0 < timeout_s:
         T_peg, T_hole = ctx.poses()
-        depth = float((np.linalg.inv(T_hole) @ T_peg)[2, 3])  # peg bottom above the hole floor
+        T_hole_peg = np.linalg.inv(T_hole) @ T_peg
+        depth = float(T_hole_peg[2, 3])  # peg bottom above the hole floor
         if depth <= seated_tol_m:
             return True
+        depth0 = depth if depth0 is None else depth0
+        preload = commanded_descent - (depth0 - depth)
+        dz = descend_m_s * action_s if preload < max_preload_m else 0.0
+        commanded_descent += dz
+        # Keep the peg upright with the hand while it goes down (the spiral rides on top).
+        w_palm = ctx.R_world_palm().T @ tilt_error(T_peg[:3, 2], T_hole[:3, 2])
+        base = np.clip(base + ctx.policy.predict(upright_gain_per_s * w_palm[:2]) * action_s, lo, hi)
+        e_world = T_hole[:3, :2] @ T_hole_peg[:2, 3]
+        step_xy = -centring_gain * e_world[:2]
+        n = np.linalg.norm(step_xy)
+        if n > max_centring_step_m:
+            step_xy *= max_centring_step_m / n
         t = ctx.clock.now() - t0
         phase = 2 * np.pi * t / period_s
         amp = amplitude_rad * min(1.0, t / period_s)  # grow the spiral out from the centre
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
-        ctx.arm.move_by([0.0, 0.0, -descend_m_s * action_s], block=False)
+        ctx.arm.move_by([step_xy[0], step_xy[1], -dz], block=False)
         ctx.hand.set_actuators(a, duration_s=action_s)
         ctx.log.hand_actions += 1
     return False

@@ -33,12 +33,12 @@ class InvalidVelocityError(ValueError):
 class TrainConfig:
     hidden: tuple[int, ...] = (64, 64)
     epochs: int = 60
-    batch: int = 512
+    batch: int = 1024
     lr: float = 3e-3
     weight_decay: float = 1e-5
     val_fraction: float = 0.1
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # a tiny net: on 2 shared cores a second thread made epochs ~30x slower
 
 
 def build_net(hidden: tuple[int, ...] | list[int]):

@@ -12,8 +12,10 @@ from tightfit.handmodel import datagen
 from tightfit.handmodel.policy import HandPolicy, TrainConfig, inference_ms, train
 
 
-def train_and_record(data_dir: pathlib.Path, out: pathlib.Path, epochs: int = 60, seed: int = 0) -> dict:
-    """Train g on data_dir, write the weights and manifest.json beside them; returns the manifest."""
+def train_and_record(data_dir: pathlib.Path, out: pathlib.Path, epochs: int = 60, seed: int = 0,
+                     evaluate: bool = True) -> dict:
+    """Train g on data_dir, write the weights and manifest.json beside them (with the transfer
+    table on the simulated hand unless evaluate is False); returns the manifest."""
     data = datagen.load(data_dir)
     cfg = TrainConfig(epochs=epochs, seed=seed)
     meta = train(data, cfg, out)
@@ -31,6 +33,13 @@ def train_and_record(data_dir: pathlib.Path, out: pathlib.Path, epochs: int = 60
         "inference_ms": inference_ms(HandPolicy.load(out)),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
     }
+    if evaluate:
+        from tightfit.handmodel.evaluate import transfer
+
+        tr = transfer(HandPolicy.load(out), progress=True)
+        manifest["evaluation"] = {"transfer_on_sim_hand": tr["table"], "rates_deg_s": tr["rates_deg_s"],
+                                  "overall_fraction_cos_ge_0_8": tr["overall_fraction_cos_ge_0_8"],
+                                  "overall_mean_cos": tr["overall_mean_cos"]}
     (pathlib.Path(out).parent / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
 

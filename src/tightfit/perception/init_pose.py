@@ -136,8 +136,11 @@ class InitialPoseEstimator:
             candidates.append(np.linalg.inv(T_world_obj))
         best = None
         for T0 in candidates:
-            r = reg.registration_icp(src, tgt, cfg.icp_distance_m, T0, reg.TransformationEstimationPointToPlane(),
-                                     reg.ICPConvergenceCriteria(max_iteration=30))
+            r = reg.registration_icp(src, tgt, 2.5 * cfg.icp_distance_m, T0, reg.TransformationEstimationPointToPlane(),
+                                     reg.ICPConvergenceCriteria(max_iteration=20))
+            r = reg.registration_icp(src, tgt, cfg.icp_distance_m, r.transformation,
+                                     reg.TransformationEstimationPointToPlane(),
+                                     reg.ICPConvergenceCriteria(max_iteration=20))
             r = reg.registration_icp(src, tgt, cfg.fit_inlier_m, r.transformation,
                                      reg.TransformationEstimationPointToPlane(),
                                      reg.ICPConvergenceCriteria(max_iteration=20))

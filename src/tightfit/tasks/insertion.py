@@ -17,15 +17,17 @@ class InsertionConfig:
     """Hyper-parameters of Algorithm 1 (paper: beta0, beta_f, delta_c, gamma, sigma) and friends."""
 
     beta0_rad: float | None = None  # None: atan(d_o / 2h) from the grasp (paper eq. 5)
-    beta0_scale: float = 0.6  # fraction of the paper's beta0 actually used (the hand's range)
+    beta0_scale: float = 0.4  # fraction of the paper's beta0 actually used (the hand's range)
     beta_f_rad: float = np.radians(2.0)  # rotation servo stops below this tilt
-    delta_c_m: float = -0.002  # how far below the edge target M goes before rotating (compliance)
-    gamma_m: float = 0.0008  # translation servo: xy alignment tolerance
+    delta_c_m: float = 0.001  # how far below the edge target M goes before rotating (compliance)
+    gamma_m: float = 0.0015  # translation servo: xy alignment tolerance
     sigma_m: float = 0.002  # translation servo: step length
     approach_above_m: float = 0.03  # where the planned move leaves M above the rim
     grasp_below_top_m: float = 0.014  # commanded fingertip height below the peg's top face
     lift_m: float = 0.10
+    regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
     rotation_tol_rad: float = np.radians(1.5)
+    max_rotation_actions: int = 120
     spiral_amplitude_rad: float = 0.02  # tendon pattern amplitude (about 3 deg of object roll)
     spiral_period_s: float = 2.0
     spiral_descend_m_s: float = 0.004

@@ -1,0 +1,244 @@
+"""Tracker pieces: SE(3) laws, models, prior renderer, wrappers, ICP, initial pose, bad input."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import tightfit  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from tightfit.perception.models import MeshUnitsError, ObjectModel, PerceptionError
+from tightfit.perception.se3 import apply_delta, delta_between, inv, make_T, pose_error, so3_exp, so3_log
+from tightfit.perception.tracker import Tracker, depth_agreement
+from tightfit.robot.interfaces import Camera, CameraIntrinsics, Clock, RGBDFrame
+
+K = CameraIntrinsics(640, 480, 502.0, 502.0, 319.5, 239.5)
+
+
+class FakeClock(Clock):
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+    def sleep(self, duration_s):
+        self.t += duration_s
+
+
+class FakeCamera(Camera):
+    """Frames from a function of time; the camera is the world frame."""
+
+    def __init__(self, clock, frame_fn):
+        self.clock, self.frame_fn = clock, frame_fn
+
+    @property
+    def intrinsics(self):
+        return K
+
+    @property
+    def T_world_cam(self):
+        return np.eye(4)
+
+    @property
+    def frame_rate_hz(self):
+        return 30.0
+
+    def latest_frame(self):
+        tick = int(np.floor(self.clock.now() * 30 + 1e-6))
+        rgb, depth = self.frame_fn(tick)
+        return RGBDFrame(rgb, depth, tick / 30.0)
+
+
+@pytest.fixture(scope="module")
+def pear_models():
+    from tightfit.sim.tracking_models import workcell_models
+
+    return workcell_models("pear")
+
+
+def test_so3_exp_log_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        w = rng.normal(size=3) * 0.5
+        assert np.allclose(so3_log(so3_exp(w)), w, atol=1e-9)
+
+
+def test_delta_round_trip_and_inverse():
+    rng = np.random.default_rng(1)
+    T0 = make_T(so3_exp(rng.normal(size=3)), rng.normal(size=3))
+    T1 = make_T(so3_exp(rng.normal(size=3)), rng.normal(size=3))
+    dt, dw = delta_between(T0, T1)
+    assert np.allclose(apply_delta(T0, dt, dw), T1, atol=1e-9)
+    assert np.allclose(inv(T0) @ T0, np.eye(4), atol=1e-12)
+
+
+def test_pose_error_respects_symmetry(pear_models):
+    from tightfit.sim.tracking_models import workcell_models
+
+    rect, _ = workcell_models("rectangle")
+    T = np.eye(4)
+    T_half = make_T(so3_exp([0, 0, np.pi]), [0, 0, 0])
+    assert pose_error(T_half, T, list(rect.symmetries))[1] < 1e-6
+    circle, _ = workcell_models("large_circle")
+    assert circle.axis_symmetric
+    assert pose_error(make_T(so3_exp([0, 0, 1.0]), [0, 0, 0]), T, axis_symmetric=True)[1] < 1e-6
+
+
+def test_mesh_in_millimetres_is_refused(pear_models):
+    peg = pear_models[0]
+    with pytest.raises(MeshUnitsError, match="millimetres"):
+        ObjectModel("pear_mm", peg.vertices * 1000.0, peg.faces)
+
+
+def test_renderer_matches_the_workcell_camera(pear_models):
+    from tightfit.perception.render import PriorRenderer, crop_observed
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="pear", seed=1, camera_noise=False))
+    try:
+        r = PriorRenderer(list(pear_models))
+        frame = wc.camera.latest_frame()
+        T = inv(wc.camera.T_world_cam) @ wc.ground_truth().T_world_peg()
+        _, d, win = r.render("pear", T, wc.camera.intrinsics)
+        _, od = crop_observed(frame.rgb, frame.depth_m, win)
+        m = (d > 0) & (od > 0)
+        assert m.sum() > 300
+        assert np.median(np.abs(d[m] - od[m])) < 1e-3
+        assert win.side_px > 20
+    finally:
+        wc.close()
+
+
+def test_object_behind_the_camera_is_a_clear_error(pear_models):
+    from tightfit.perception.render import crop_window_for
+
+    with pytest.raises(PerceptionError, match="behind"):
+        crop_window_for(make_T(np.eye(3), [0, 0, -0.5]), pear_models[0], K)
+
+
+def test_depth_agreement_of_an_empty_frame_is_zero():
+    rendered = np.full((8, 8), 0.5, np.float32)
+    assert depth_agreement(rendered, np.zeros((8, 8), np.float32)) == (0.0, 0.0)
+    assert depth_agreement(rendered, rendered)[0] == 1.0
+
+
+def _empty_frames(_tick):
+    return np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.float32)
+
+
+def test_icp_tracker_reports_lost_on_empty_depth_and_does_not_crash(pear_models):
+    from tightfit.perception.icp import ICPTracker
+
+    clock = FakeClock()
+    tr = ICPTracker(FakeCamera(clock, _empty_frames), clock, list(pear_models))
+    with pytest.raises(PerceptionError, match="not initialised"):
+        tr.update()
+    T0 = make_T(np.eye(3), [0.0, 0.0, 0.6])
+    tr.initialize({"pear": T0, "pear_hole": make_T(np.eye(3), [0.1, 0.0, 0.7])})
+    tr.spin(0.2)
+    poses = tr.get_poses()
+    assert poses["pear"].lost and poses["pear_hole"].lost
+    assert np.allclose(poses["pear"].T_world_obj, T0)  # last trusted pose, not garbage
+    assert tr.frames_processed == 6
+
+
+def test_out_of_view_object_is_lost(pear_models):
+    from tightfit.perception.icp import ICPTracker
+
+    clock = FakeClock()
+    tr = ICPTracker(FakeCamera(clock, _empty_frames), clock, [pear_models[0]])
+    tr.initialize({"pear": make_T(np.eye(3), [3.0, 0.0, 0.6])})  # far outside the image
+    tr.spin(0.2)
+    assert tr.get_poses()["pear"].lost
+
+
+def test_noise_wrapper_bounds_and_determinism(pear_models):
+    from tightfit.perception.noise import NoisyTracker
+
+    class Still(Tracker):
+        def _track(self, frame, prev):
+            return {n: (T, 1.0, True) for n, T in prev.items()}
+
+    clock = FakeClock()
+    inner = Still(FakeCamera(clock, _empty_frames), clock, [pear_models[0]])
+    T0 = make_T(np.eye(3), [0.0, 0.0, 0.6])
+    inner.initialize({"pear": T0})
+    noisy = NoisyTracker.level(inner, "noise5", seed=3)
+    errs = []
+    for _ in range(60):
+        clock.sleep(1 / 30)
+        a, b = noisy.get_poses()["pear"], noisy.get_poses()["pear"]
+        assert np.allclose(a.T_world_obj, b.T_world_obj)
+        d = a.T_world_obj[:3, 3] - T0[:3, 3]
+        assert np.all(np.abs(d) <= 0.005 + 1e-12)
+        errs.append(np.linalg.norm(so3_log(a.T_world_obj[:3, :3])))
+    assert max(errs) <= np.radians(5) * np.sqrt(3) + 1e-9
+    assert np.std(errs) > 0
+
+
+def test_oracle_tracker_is_ground_truth():
+    from tightfit.sim.oracle_tracker import OracleTracker
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="triangle", seed=2))
+    try:
+        tr = OracleTracker(wc)
+        wc.robot.clock.sleep(0.1)
+        p = tr.get_poses()
+        assert np.allclose(p["triangle"].T_world_obj, wc.ground_truth().T_world_peg(), atol=1e-9)
+        assert p["triangle_hole"].confidence == 1.0 and not p["triangle_hole"].lost
+    finally:
+        wc.close()
+
+
+def test_initial_pose_on_the_table_within_5mm_5deg():
+    from tightfit.experiments.tracker_eval import init_errors
+    from tightfit.perception.init_pose import InitialPoseEstimator
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="triangle", seed=5))
+    try:
+        peg, hole = workcell_models("triangle")
+        cam = wc.camera
+        est = InitialPoseEstimator([peg, hole]).estimate(cam.latest_frame(), cam.intrinsics, cam.T_world_cam)
+        gt = wc.ground_truth()
+        errs = init_errors(est, {"triangle": gt.T_world_peg(), "triangle_hole": gt.T_world_hole()},
+                           {"triangle": peg, "triangle_hole": hole})
+        for e in errs.values():
+            assert e["success"] and e["trans_mm"] < 5.0 and e["rot_deg"] < 5.0, errs
+    finally:
+        wc.close()
+
+
+def test_initial_pose_refuses_an_empty_depth_frame(pear_models):
+    from tightfit.perception.init_pose import InitialPoseEstimator
+
+    frame = RGBDFrame(*_empty_frames(0), 0.0)
+    with pytest.raises(PerceptionError, match="valid points"):
+        InitialPoseEstimator(list(pear_models)).estimate(frame, K, np.eye(4))
+
+
+def test_synthetic_pairs_are_consistent(pear_models):
+    from tightfit.perception.synthetic import SceneGenerator
+
+    gen = SceneGenerator(list(pear_models), seed=0)
+    it = gen.samples()
+    for _ in range(4):
+        s = next(it)
+        assert s["obs_rgb"].shape == (64, 64, 3) and s["prior_depth"].shape == (64, 64)
+        assert np.linalg.norm(s["dt"]) <= 0.02 * np.sqrt(3) + 1e-6
+        assert np.linalg.norm(s["dw"]) <= np.radians(15) + 1e-6
+        assert np.isfinite(s["prior_depth"]).any()
+
+
+def test_network_shapes_and_bounds():
+    import torch
+
+    from tightfit.perception.network import TrackNet
+
+    net = TrackNet().eval()
+    x = torch.randn(2, 4, 64, 64)
+    with torch.inference_mode():
+        t, r = net(x, x)
+    assert t.shape == (2, 3) and r.shape == (2, 3)
+    assert t.abs().max() < 1 and r.abs().max() < 1
