@@ -87,7 +87,9 @@ def test_generation_resumes_and_training_runs(tmp_path: pathlib.Path):
     assert np.all(np.isfinite(data["Xdot"]))
     assert len(np.unique(data["triangle_id"])) == 2
     # Deterministic: the regenerated chunk equals the first one.
-    again = datagen.generate_chunk(cfg, *[a[1] for a in datagen.sample_grasps(cfg)], 1, 0, 20)
+    assert files[1].name == "chunk_000_001.npz"
+    centres, commands = datagen.sample_grasps(cfg)
+    again = datagen.generate_chunk(cfg, centres[0], commands[0], 0, 1, 20)
     np.testing.assert_allclose(again["a_dot"], np.load(files[1])["a_dot"])
     meta = train(data, TrainConfig(hidden=(8,), epochs=2, batch=16), tmp_path / "g.pt", progress=False)
     assert meta["samples_val"] > 0

@@ -97,3 +97,20 @@ def test_edge_target_by_hand() -> None:
     off, height = edge_target(0.045, 0.05, beta0)
     assert off == pytest.approx(0.0, abs=1e-12)
     assert height * 1e3 == pytest.approx(-4.829, abs=0.001)
+
+
+def test_symmetry_orders_and_yaw_error() -> None:
+    from tightfit.geometry.insertion import rotational_symmetry_order, yaw_error_rad
+
+    orders = {n: rotational_symmetry_order(p) for n, p in PEG_PROFILES.items()}
+    assert orders == {"small_circle": 12, "large_circle": 12, "pear": 1, "triangle": 3, "rectangle": 2}
+    R = tilt_about([0, 0.0001], 0.0)  # identity
+
+    def yaw(a):
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+    assert yaw_error_rad(yaw(np.radians(100)), R, 2) == pytest.approx(np.radians(-80))
+    assert yaw_error_rad(yaw(np.radians(100)), R, 3) == pytest.approx(np.radians(-20))
+    assert yaw_error_rad(yaw(np.radians(100)), R, 1) == pytest.approx(np.radians(100))
+    assert yaw_error_rad(yaw(np.radians(100)), R, 12) == 0.0

@@ -24,7 +24,13 @@ from tightfit.control.servo import (
     translation_servo,
 )
 from tightfit.control.tracking import PoseTracker, poses_or_raise
-from tightfit.geometry.insertion import edge_target, manipulation_frame, start_angle_rad
+from tightfit.geometry.insertion import (
+    edge_target,
+    manipulation_frame,
+    rotational_symmetry_order,
+    start_angle_rad,
+    yaw_error_rad,
+)
 from tightfit.geometry.profiles import Profile
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Clock, Hand, Arm
@@ -82,6 +88,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     t_wall = time.perf_counter()
     policy = policy or PatternPolicy()
     frame = manipulation_frame(peg.profile)
+    symmetry = rotational_symmetry_order(peg.profile)
     d_o = frame.d_o_m
     lo, hi = openhand.GRASP_WIDTH_RANGE_M
     if not lo <= d_o <= hi:
@@ -108,7 +115,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
     cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
     cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
-    grasp = openhand.grasp_command(d_o)
+    grasp = openhand.grasp_command(d_o, squeeze_rad=config.grasp_squeeze_rad)
     hand.set_actuators(grasp, 1.0)
     log.hand_actions += 1
     clock.sleep(0.3)
@@ -157,7 +164,11 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     target = np.array([0.0, 0.0, peg.hole_depth_m]) + offset * pi1_in_hole
     p_M = manipulation_point(ctx, T_peg)
     goal_M = (T_hole @ np.append(target, 1.0))[:3] + [0.0, 0.0, config.approach_above_m]
-    cart.plan_to(_pose(cart.T_cmd()[:3, :3], cart.T_cmd()[:3, 3] + (goal_M - p_M)))
+    # The hand cannot turn the peg about the vertical: the arm matches the hole's yaw (modulo
+    # the outline's symmetry), turning about the vertical through M.
+    Rz = _rot_z(-yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
+    T_cmd = cart.T_cmd()
+    cart.plan_to(_pose(Rz @ T_cmd[:3, :3], goal_M + Rz @ (T_cmd[:3, 3] - p_M)))
     log.phase("translation_servo", clock.now())
     translation_servo(ctx, target, delta_c_m=height + config.delta_c_m, gamma_m=config.gamma_m,
                       sigma_m=config.sigma_m)
@@ -165,6 +176,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     # --- rotate upright to beta_f (Alg. 2), then spiral until seated --------------------------
     log.phase("rotate_beta_f", clock.now())
     rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad, max_actions=config.max_rotation_actions)
+    _align_yaw(ctx, symmetry)
     log.phase("spiral", clock.now())
     seated = spiral_insertion(ctx, config.seated_tol_m, config.spiral_timeout_s, config.spiral_amplitude_rad,
                               config.spiral_period_s, config.spiral_descend_m_s)
@@ -172,6 +184,24 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                             planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
                             info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o})
+
+
+def _rot_z(a: float) -> NDArray[np.float64]:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _align_yaw(ctx: ServoContext, symmetry: int, tol_rad: float = np.radians(0.5)) -> None:
+    """Turn the flange about the vertical until the tracked peg yaw matches the hole's."""
+    for _ in range(3):
+        T_peg, T_hole = ctx.poses()
+        e = yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry)
+        if abs(e) < tol_rad:
+            return
+        T = ctx.arm.T_cmd()
+        T[:3, :3] = _rot_z(-e) @ T[:3, :3]
+        ctx.arm.move_to(T, duration_s=0.5, settle_s=0.3)
+        ctx.log.arm_steps += 1
 
 
 def _translate(x: float, y: float, z: float) -> NDArray[np.float64]:

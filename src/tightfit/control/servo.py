@@ -18,6 +18,10 @@ from tightfit.robot import openhand
 from tightfit.robot.interfaces import Clock, Hand
 
 
+class PegDropped(RuntimeError):
+    """The tracker sees the peg somewhere it can only be if the hand let it go."""
+
+
 @dataclass
 class EventLog:
     """What a trial did, for the results table: phases with their times, and hand actions."""
@@ -121,7 +125,8 @@ def translation_servo(ctx: ServoContext, target_in_hole: NDArray[np.float64], de
 def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, amplitude_rad: float,
                      period_s: float, descend_m_s: float, action_s: float = 0.2,
                      centring_gain: float = 0.5, max_centring_step_m: float = 0.001,
-                     upright_gain_per_s: float = 2.0, max_preload_m: float = 0.004) -> bool:
+                     upright_gain_per_s: float = 2.0, max_preload_m: float = 0.004,
+                     hover_xy_m: float = 0.0001) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -142,10 +147,20 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         T_hole_peg = np.linalg.inv(T_hole) @ T_peg
         depth = float(T_hole_peg[2, 3])  # peg bottom above the hole floor
         if depth <= seated_tol_m:
-            return True
+            # Seated only inside the hole and upright: a dropped peg on the table is "low" too.
+            inside = np.hypot(*T_hole_peg[:2, 3]) < 0.002 and T_hole_peg[2, 2] > np.cos(np.radians(3.0))
+            if inside and depth > -0.002:
+                return True
+            raise PegDropped(f"peg seen {depth * 1e3:.0f} mm below the floor level, "
+                             f"{np.hypot(*T_hole_peg[:2, 3]) * 1e3:.0f} mm from the hole axis")
         depth0 = depth if depth0 is None else depth0
-        preload = commanded_descent - (depth0 - depth)
-        dz = descend_m_s * action_s if preload < max_preload_m else 0.0
+        # Push down only when the peg is over the hole; while it is off by more than the
+        # clearance and still on the rim, hover just above so the arm can slide it across.
+        xy_err = float(np.hypot(*T_hole_peg[:2, 3]))
+        on_rim = depth > ctx.hole_depth_m - 0.002
+        preload_target = -0.001 if (on_rim and xy_err > hover_xy_m) else max_preload_m
+        want = (depth0 - depth) + preload_target
+        dz = float(np.clip(want - commanded_descent, -descend_m_s * action_s, descend_m_s * action_s))
         commanded_descent += dz
         # Keep the peg upright with the hand while it goes down (the spiral rides on top).
         w_palm = ctx.R_world_palm().T @ tilt_error(T_peg[:3, 2], T_hole[:3, 2])

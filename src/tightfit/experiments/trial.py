@@ -14,6 +14,7 @@ import numpy as np
 
 from tightfit.control.insert import InsertionAborted, PegModel, insert
 from tightfit.control.planning import PlanningError
+from tightfit.control.servo import PegDropped
 from tightfit.control.tracking import TrackerLost
 from tightfit.geometry.profiles import Profile
 from tightfit.robot.wam import IKError
@@ -84,6 +85,8 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "oracle"
         reason = "timeout"
     except TrackerLost as err:
         reason = f"tracker_lost: {err}"
+    except PegDropped:
+        reason = "drop"
     except SimulationError:
         reason = "sim_error"
     except (IKError, PlanningError) as err:

@@ -151,3 +151,34 @@ def edge_target(d_o_m: float, h_m: float, beta_rad: float) -> tuple[float, float
     offset = d_o_m / 2 * np.cos(beta_rad) - h_m * np.sin(beta_rad)
     height = h_m - (h_m * np.cos(beta_rad) + d_o_m / 2 * np.sin(beta_rad))
     return float(offset), float(height)
+
+
+def rotational_symmetry_order(profile: Profile, tol_m: float = 0.2e-3, max_order: int = 12) -> int:
+    """Largest k <= max_order such that turning the outline by 2 pi / k maps it onto itself.
+
+    A polygonised circle returns its vertex count (capped at max_order): treat k >= max_order
+    as "any yaw fits".
+    """
+    # Compare support functions (extent in every direction), not vertices: a 64-gon circle is
+    # symmetric to within 0.03 mm under any turn even though its vertices do not line up.
+    t = np.linspace(0.0, 2 * np.pi, 720, endpoint=False)
+    dirs = np.stack([np.cos(t), np.sin(t)], axis=1)
+    support = np.max(profile.vertices @ dirs.T, axis=0)
+    for k in range(max_order, 1, -1):
+        shift = 720 // k if 720 % k == 0 else None
+        if shift is None:
+            continue
+        if np.max(np.abs(np.roll(support, shift) - support)) < tol_m:
+            return k
+    return 1
+
+
+def yaw_error_rad(R_world_peg: NDArray[np.float64], R_world_hole: NDArray[np.float64], order: int) -> float:
+    """Smallest yaw (about the hole's z) that turns the peg's outline onto the hole's, modulo
+    the outline's symmetry; 0 for outlines that fit at any yaw (order >= 12)."""
+    if order >= 12:
+        return 0.0
+    x = R_world_hole.T @ R_world_peg[:, 0]
+    yaw = np.arctan2(x[1], x[0])
+    period = 2 * np.pi / order
+    return float((yaw + period / 2) % period - period / 2)

@@ -38,6 +38,8 @@ class InitConfig:
     icp_distance_m: float = 0.008
     fit_inlier_m: float = 0.003
     min_fitness: float = 0.5
+    shift_m: float = 0.012
+    size_tolerance: float = 0.5  # a cluster's extent must be within this fraction of the model's
     upright: bool = True
     seed: int = 0
 
@@ -91,7 +93,11 @@ class InitialPoseEstimator:
         clusters = [c for c in clusters if len(c) >= cfg.cluster_min_points]
         fits = []  # (score, model name, cluster index, T, fitness, rmse)
         for ci, cl in enumerate(clusters):
+            extent = float(np.linalg.norm(np.ptp(cl, axis=0)))
             for m in self.models:
+                full = float(np.linalg.norm(np.ptp(m.vertices, axis=0)))
+                if not (0.35 * full <= extent <= (1.0 + cfg.size_tolerance) * full):
+                    continue  # not this object (the hand, another object)
                 T, fit, rmse = self._fit(m, cl, n, d0)
                 fits.append((fit - rmse / cfg.fit_inlier_m * 0.1, m.name, ci, T, fit, rmse))
         fits.sort(key=lambda f: -f[0])
@@ -134,8 +140,7 @@ class InitialPoseEstimator:
             t = base - R @ np.array([m.centre[0], m.centre[1], lowest])
             T_world_obj = make_T(R, t)
             candidates.append(np.linalg.inv(T_world_obj))
-        best = None
-        for T0 in candidates:
+        def refine(T0):
             r = reg.registration_icp(src, tgt, 2.5 * cfg.icp_distance_m, T0, reg.TransformationEstimationPointToPlane(),
                                      reg.ICPConvergenceCriteria(max_iteration=20))
             r = reg.registration_icp(src, tgt, cfg.icp_distance_m, r.transformation,
@@ -145,8 +150,19 @@ class InitialPoseEstimator:
                                      reg.TransformationEstimationPointToPlane(),
                                      reg.ICPConvergenceCriteria(max_iteration=20))
             score = r.fitness - r.inlier_rmse / cfg.fit_inlier_m * 0.1
-            if best is None or score > best[0]:
-                best = (score, np.asarray(r.transformation), r.fitness, r.inlier_rmse)
+            return (score, np.asarray(r.transformation), r.fitness, r.inlier_rmse)
+
+        results = sorted((refine(T0) for T0 in candidates), key=lambda x: -x[0])
+        # ICP slides along long flat sides (a rectangular hole): restart the best few from
+        # positions shifted along the object's own axes and keep whatever fits best.
+        for res in results[:3]:
+            T_wo = np.linalg.inv(res[1])
+            for axis in (0, 1):
+                for sgn in (-1.0, 1.0):
+                    T_try = T_wo.copy()
+                    T_try[:3, 3] += sgn * cfg.shift_m * T_wo[:3, axis]
+                    results.append(refine(np.linalg.inv(T_try)))
+        best = max(results, key=lambda x: x[0])
         _, T_model_world, fit, rmse = best
         T_world_obj = np.linalg.inv(T_model_world)
         if cfg.upright:

@@ -25,10 +25,11 @@ class InsertionConfig:
     approach_above_m: float = 0.03  # where the planned move leaves M above the rim
     grasp_below_top_m: float = 0.014  # commanded fingertip height below the peg's top face
     lift_m: float = 0.10
+    grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
     regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
     rotation_tol_rad: float = np.radians(1.5)
     max_rotation_actions: int = 120
-    spiral_amplitude_rad: float = 0.02  # tendon pattern amplitude (about 3 deg of object roll)
+    spiral_amplitude_rad: float = 0.01  # tendon pattern amplitude (about 1.5 deg of object roll)
     spiral_period_s: float = 2.0
     spiral_descend_m_s: float = 0.004
     spiral_timeout_s: float = 60.0

@@ -1,0 +1,91 @@
+"""Tracker benchmark: learned tracker vs ICP baseline on held-out workcell sequences.
+
+Each of the five pegs (and one unseen outline, a regular hexagon never in training) is
+grasped by the scripted hand from the table, lifted, carried over its static hole, tilted and
+lowered as for an insertion, circled and lifted again, while the workcell camera (its own noise
+model, not the training renderer) runs at 30 Hz of simulated time. Both trackers start from the
+same initial pose estimate and see the same frames. Writes benchmarks/results/tracker.json.
+
+    .venv/bin/python benchmarks/tracker.py [--duration 20] [--pegs pear,triangle]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+
+import tightfit  # noqa: E402,F401
+from _common import write_result  # noqa: E402
+from tightfit.experiments.tracker_eval import run_sequence, sequence_metrics  # noqa: E402
+from tightfit.perception.icp import ICPTracker  # noqa: E402
+from tightfit.perception.learned import DEFAULT_WEIGHTS, LearnedTracker  # noqa: E402
+from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcell_models  # noqa: E402
+
+SEED_BASE = 9000  # held-out seeds: object placement and camera noise never used in training
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time per sequence")
+    ap.add_argument("--pegs", default=",".join(TRAINING_PEGS))
+    ap.add_argument("--no-unseen", action="store_true")
+    ap.add_argument("--iterations", type=int, default=2)
+    args = ap.parse_args()
+    trackers = {"learned": LearnedTracker, "icp": ICPTracker}
+    kwargs = {"learned": {"iterations": args.iterations}}
+    result = {"sequences": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
+    seconds = {t: 0.0 for t in trackers}
+    frames = {t: 0 for t in trackers}
+    t_all = time.time()
+    jobs = [(p, p) for p in args.pegs.split(",") if p]
+    if not args.no_unseen:
+        jobs.append(("hexagon", hexagon_profile()))
+    for i, (label, peg) in enumerate(jobs):
+        t0 = time.time()
+        rec, info = run_sequence(peg, trackers, seed=SEED_BASE + i, duration_s=args.duration,
+                                 tracker_kwargs=kwargs)
+        models = workcell_models(peg)
+        per = {m.name: {t: sequence_metrics(rec, t, m) for t in trackers} for m in models}
+        for t in trackers:
+            seconds[t] += rec.seconds[t]
+            frames[t] += rec.frames[t]
+        info["wall_seconds"] = round(time.time() - t0, 1)
+        info["rate_hz"] = {t: round(rec.frames[t] / max(rec.seconds[t], 1e-9), 1) for t in trackers}
+        result["per_sequence"][label] = info
+        if label == "hexagon":
+            result["unseen"] = {"name": "hexagon", "note": "regular hexagon, 40 mm across flats: not in training",
+                                **{t: per["hexagon"][t] for t in trackers},
+                                "hole": {t: per["hexagon_hole"][t] for t in trackers},
+                                "init_pose": info["init_pose"]}
+        else:
+            result["sequences"].update(per)
+            result["init_pose"].update(info["init_pose"])
+        print(json.dumps({label: {k: {t: (v[t]["trans_mean_mm"], v[t]["rot_mean_deg"], v[t]["adds_auc"], v[t]["lost"])
+                                       for t in trackers} for k, v in per.items()}, "info": info}), flush=True)
+    result["rate_hz"] = {"learned_peg_and_hole": round(frames["learned"] / max(seconds["learned"], 1e-9), 1),
+                         "icp_peg_and_hole": round(frames["icp"] / max(seconds["icp"], 1e-9), 1)}
+    manifest = pathlib.Path(DEFAULT_WEIGHTS).with_name("manifest.json")
+    result["settings"] = {
+        "duration_s": args.duration, "frame_rate_hz": 30.0, "learned_iterations": args.iterations,
+        "shortened": args.duration < 20.0,
+        "rotation_error": "modulo the shape's rotational symmetry (circles: tilt of z only)",
+        "auc": "ADD and ADD-S AUC over thresholds 0-10 cm, percent",
+        "lost": "1 if the tracker declared the object lost in the sequence (lost_frames: how many frames)",
+        "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
+                "the two trackers run one after the other in one process on the 2-core machine",
+        "start": "both trackers start from the initial pose estimate at t=0 (object on the table)",
+        "weights_manifest": json.loads(manifest.read_text()) if manifest.exists() else None,
+    }
+    result["wall_seconds"] = round(time.time() - t_all, 1)
+    path = write_result("tracker", result)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

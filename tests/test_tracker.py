@@ -1,0 +1,79 @@
+"""Tracker evaluation: metrics, the learned tracker on workcell frames, the sequence runner."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import tightfit  # noqa: F401
+from tightfit.perception.learned import DEFAULT_WEIGHTS
+
+needs_weights = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no trained weights in weights/tracker")
+
+
+def test_auc_limits():
+    from tightfit.experiments.tracker_eval import _auc
+
+    assert _auc(np.zeros(10)) == pytest.approx(100.0, abs=0.2)
+    assert _auc(np.full(10, 0.2)) == 0.0
+    assert _auc(np.full(10, 0.05)) == pytest.approx(50.0, abs=0.2)
+
+
+def test_metrics_of_a_perfect_recording():
+    from tightfit.experiments.tracker_eval import Recording, sequence_metrics
+    from tightfit.sim.tracking_models import workcell_models
+
+    peg, _ = workcell_models("pear")
+    T = np.eye(4)
+    rec = Recording(times_s=[0.0, 1 / 30], truth={"pear": [T, T]}, est={"x": {"pear": [T, T]}},
+                    lost={"x": {"pear": [False, False]}})
+    m = sequence_metrics(rec, "x", peg)
+    assert m["trans_mean_mm"] == 0 and m["rot_mean_deg"] == 0 and m["lost"] == 0
+    assert m["adds_auc"] > 99.5
+
+
+def test_training_models_exclude_the_unseen_hexagon():
+    from tightfit.sim.tracking_models import hexagon_profile, training_models
+
+    names = [m.name for m in training_models()]
+    assert "hexagon" not in names and "pear" in names and "pear_hole" in names
+    assert len(hexagon_profile().vertices) == 6
+
+
+@needs_weights
+def test_learned_tracker_holds_a_static_peg_and_hole():
+    from tightfit.perception.learned import LearnedTracker
+    from tightfit.perception.se3 import make_T, pose_error, so3_exp
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="large_circle", seed=11))
+    try:
+        peg, hole = workcell_models("large_circle")
+        gt = wc.ground_truth()
+        # Start 4 mm / 4 deg off: the tracker must pull both objects in.
+        off = make_T(so3_exp(np.radians([3.0, -2.0, 2.0])), [0.003, -0.002, 0.0])
+        tr = LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole])
+        tr.initialize({"large_circle": gt.T_world_peg() @ off, "large_circle_hole": gt.T_world_hole() @ off})
+        tr.spin(0.5)
+        poses = tr.get_poses()
+        for m, T in ((peg, gt.T_world_peg()), (hole, gt.T_world_hole())):
+            t, r = pose_error(poses[m.name].T_world_obj, T, list(m.symmetries), m.axis_symmetric)
+            assert not poses[m.name].lost
+            assert t < 0.003 and np.degrees(r) < 3.0, (m.name, t, np.degrees(r))
+    finally:
+        wc.close()
+
+
+@needs_weights
+@pytest.mark.slow
+def test_sequence_runner_learned_and_icp():
+    from tightfit.experiments.tracker_eval import run_sequence, sequence_metrics
+    from tightfit.perception.icp import ICPTracker
+    from tightfit.perception.learned import LearnedTracker
+    from tightfit.sim.tracking_models import workcell_models
+
+    rec, info = run_sequence("rectangle", {"learned": LearnedTracker, "icp": ICPTracker}, seed=123, duration_s=6.0)
+    assert info["frames"] >= 170
+    for m in workcell_models("rectangle"):
+        for t in ("learned", "icp"):
+            assert sequence_metrics(rec, t, m)["frames"] == info["frames"]
