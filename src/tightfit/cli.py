@@ -187,8 +187,7 @@ def hand_generate(
     from tightfit.handmodel.datagen import DataConfig, generate
 
     cfg = DataConfig(triangles=triangles, transitions=transitions, workers=workers, seed=seed)
-    result = generate(cfg, out)
-    (out / "generation.json").write_text(json.dumps(result, indent=2))
+    result = generate(cfg, out)  # also appends the run to out/generation.json
     typer.echo(json.dumps(result, indent=2))
 
 

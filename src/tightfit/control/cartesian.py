@@ -12,9 +12,11 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from tightfit.control.planning import JointPlanner
 from tightfit.robot.interfaces import Arm
+from tightfit.robot.wam import IKError
 
 CARTESIAN_SPEED_M_S = 0.05
 JOINT_SPEED_RAD_S = 0.6
+IK_RESTARTS = 6
 
 
 class CartesianArm:
@@ -40,9 +42,22 @@ class CartesianArm:
             T = np.eye(4)
             T[:3, :3] = slerp(s).as_matrix()
             T[:3, 3] = (1 - s) * T0[:3, 3] + s * T_goal[:3, 3]
-            q = self.kin.ik(T, q_init=q)
+            q = self._ik_robust(T, q)
             way.append(q)
         return np.array(way)
+
+    def _ik_robust(self, T: NDArray[np.float64], q_init: NDArray[np.float64]) -> NDArray[np.float64]:
+        """IK from q_init, then from a few seeded perturbations of it (the solve is local)."""
+        try:
+            return self.kin.ik(T, q_init=q_init)
+        except IKError as first:
+            rng = np.random.default_rng(0)
+            for _ in range(IK_RESTARTS):
+                try:
+                    return self.kin.ik(T, q_init=q_init + rng.normal(0.0, 0.15, len(q_init)))
+                except IKError:
+                    pass
+            raise first
 
     def move_to(self, T_goal: NDArray[np.float64], duration_s: float | None = None, settle_s: float = 0.2,
                 block: bool = True) -> None:

@@ -38,6 +38,7 @@ from tightfit.tasks.insertion import InsertionConfig
 
 HOLE_BLOCK_MARGIN_M = 0.02
 REGRASP_LIFT_M = 0.02
+GRASP_RETRIES = 2  # extra grasps after a miss
 
 
 @dataclass(frozen=True)
@@ -122,13 +123,19 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
     # see with the tracker where the peg sits relative to where the nominal model says the palm
     # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
-    for _ in range(config.regrasps):
+    for attempt in range(config.regrasps + GRASP_RETRIES):
+        z_before = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][2, 3]
         cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
         T_peg, _ = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
+        lifted = T_peg[2, 3] - z_before > REGRASP_LIFT_M / 2
+        if lifted and attempt >= config.regrasps:
+            break
         T_cmd = cart.T_cmd()
         expected = T_cmd[:3, 3] - np.array([0.0, 0.0, flange_offset_for_grasp(d_o) - config.grasp_below_top_m
                                              + peg.height_m])
-        error = T_peg[:3, 3] - expected
+        # Held: the tracked offset is the arm's error plus the grasp's. Missed: only xy is
+        # known, and a miss above the peg is the likely cause, so go 1 cm lower.
+        error = T_peg[:3, 3] - expected if lifted else np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
         cart.move_by([0.0, 0.0, -REGRASP_LIFT_M + 0.002], settle_s=0.3)
         hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
         log.hand_actions += 1
@@ -138,6 +145,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         hand.set_actuators(grasp, 1.0)
         log.hand_actions += 1
         clock.sleep(0.3)
+    else:
+        raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
     cart.move_by([0.0, 0.0, config.lift_m])
 
     # --- tilt by beta0 in the hand (Alg. 2) -----------------------------------------------

@@ -158,9 +158,14 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         # clearance and still on the rim, hover just above so the arm can slide it across.
         xy_err = float(np.hypot(*T_hole_peg[:2, 3]))
         on_rim = depth > ctx.hole_depth_m - 0.002
-        preload_target = -0.001 if (on_rim and xy_err > hover_xy_m) else max_preload_m
-        want = (depth0 - depth) + preload_target
-        dz = float(np.clip(want - commanded_descent, -descend_m_s * action_s, descend_m_s * action_s))
+        if on_rim and xy_err > hover_xy_m:
+            # Hold the peg's bottom half a millimetre above the rim (a height, not a preload:
+            # a preload target would chase the peg upward while it rises with the arm).
+            want_down = depth - (ctx.hole_depth_m + 0.0005)
+            commanded_descent = (depth0 - depth)  # restart the preload count from here
+        else:
+            want_down = (depth0 - depth) + max_preload_m - commanded_descent
+        dz = float(np.clip(want_down, -descend_m_s * action_s, descend_m_s * action_s))
         commanded_descent += dz
         # Keep the peg upright with the hand while it goes down (the spiral rides on top).
         w_palm = ctx.R_world_palm().T @ tilt_error(T_peg[:3, 2], T_hole[:3, 2])

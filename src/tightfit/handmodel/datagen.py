@@ -3,9 +3,9 @@
 Contact triangles come from grasps the hand can make: per-finger object widths around a base
 width (objects that are not round or not centred give each finger its own width), the sphere
 centres where the free fingers first touch, and a random squeeze past contact. From each grasp
-the actuators take a random walk (uniform random actuation velocities held for DT_S, kept within
-MAX_EXCURSION_RAD of the grasp command, restarted every RESTART_EVERY steps) and every step is
-one equilibrium solve. Work is split into chunks (one triangle, CHUNK transitions, its own seed)
+the actuators take a random walk (uniform random actuation velocities held for `dt_s`, kept within
+`max_excursion_rad` of the grasp command, restarted every `restart_every` steps; see DataConfig)
+and every step is one equilibrium solve, warm-started from the previous one. Work is split into chunks (one triangle, CHUNK transitions, its own seed)
 written as `chunk_TTT_CCC.npz`: an interrupted run resumes by skipping the chunks on disk.
 """
 from __future__ import annotations
@@ -138,8 +138,27 @@ def generate(cfg: DataConfig, out_dir: pathlib.Path, progress: bool = True) -> d
                 bar.update(n)
     bar.close()
     seconds = time.perf_counter() - t0
-    return {"transitions": cfg.transitions, "triangles": cfg.triangles, "made_now": made, "resumed_from": done,
-            "seconds": seconds, "transitions_per_s": made / seconds if made else None, "workers": cfg.workers}
+    run = {"made_now": made, "resumed_from": done, "seconds": seconds,
+           "transitions_per_s": made / seconds if made else None, "workers": cfg.workers}
+    return _record_run(out_dir, cfg, run)
+
+
+def _record_run(out_dir: pathlib.Path, cfg: DataConfig, run: dict) -> dict:
+    """Append this run to out_dir/generation.json; totals over the runs that made data."""
+    import json
+
+    path = out_dir / "generation.json"
+    old = json.loads(path.read_text()) if path.exists() else {}
+    runs = old.get("runs", [old] if "made_now" in old else [])
+    if run["made_now"]:
+        runs.append(run)
+    made = sum(r["made_now"] for r in runs)
+    secs = sum(r["seconds"] for r in runs)
+    record = {"transitions": cfg.transitions, "triangles": cfg.triangles, "seconds": secs,
+              "transitions_per_s": made / secs if secs else None, "workers": cfg.workers, "runs": runs,
+              "made_now": run["made_now"], "resumed_from": run["resumed_from"]}
+    path.write_text(json.dumps(record, indent=2))
+    return record
 
 
 def load(data_dir: pathlib.Path) -> dict[str, NDArray]:

@@ -32,55 +32,50 @@ class ICPTracker(Tracker):
         self.stride = stride
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
-        import open3d as o3d
-
         K = self.camera.intrinsics
         out = {}
         for name, T_prev in T_cam_prev.items():
-            m = self.models[name]
-            try:
-                win = crop_window_for(T_prev, m, K)
-            except ValueError:
-                out[name] = (T_prev, 0.0, False)
-                continue
-            if not (0 <= win.u < K.width and 0 <= win.v < K.height):
-                out[name] = (T_prev, 0.0, False)
-                continue
-            _, d_model, _ = self.renderer.render(name, T_prev, K, win)
-            model_pts = backproject_crop(d_model, win, K)
-            half = win.side_px / 2
-            obs = backproject(frame.depth_m, K, self.stride,
-                              (win.u - half, win.v - half, win.u + half + 1, win.v + half + 1))
-            c = transform(T_prev, m.centre[None])[0]
-            obs = obs[np.linalg.norm(obs - c, axis=1) < m.radius_m + 0.02] if len(obs) else obs
-            if len(model_pts) < 30 or len(obs) < 30:
-                out[name] = (T_prev, 0.0, False)
-                continue
-            target = to_o3d(model_pts)
-            target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
-            target.orient_normals_towards_camera_location(np.zeros(3))
-            source = to_o3d(obs)
-            loss = o3d.pipelines.registration.TukeyLoss(k=0.005)
-            reg = o3d.pipelines.registration.registration_icp(
-                source, target, ICP_MAX_CORRESPONDENCE_M, np.eye(4),
-                o3d.pipelines.registration.TransformationEstimationPointToPlane(loss),
-                o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=ICP_ITERATIONS))
-            # reg maps observed points onto the model at T_prev: the object moved by its inverse.
-            T_new = inv(np.asarray(reg.transformation)) @ T_prev
-            _, d_new, _ = self.renderer.render(name, T_new, K, win)
-            _, d_obs = crop_observed(frame.rgb, frame.depth_m, _same_res(win))
-            agree, _ = depth_agreement(_resize_nearest(d_new, d_obs.shape[0]), d_obs)
-            ok = reg.fitness >= MIN_FITNESS and agree >= MIN_AGREEMENT
-            out[name] = (T_new, float(agree), bool(ok))
+            T_new, fitness, agree = icp_step(self.renderer, self.models[name], T_prev, frame, K, self.stride)
+            out[name] = (T_new, agree, bool(fitness >= MIN_FITNESS and agree >= MIN_AGREEMENT))
         return out
 
 
-def _same_res(win: CropWindow) -> CropWindow:
-    return win
+def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RGBDFrame, K,
+             stride: int = 2, tol_m: float = 0.006) -> tuple[NDArray, float, float]:
+    """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
+    The model is rendered at T_prev (its visible surface only); observed points inside the
+    object's bounding sphere (+2 cm) are registered onto it with a robust (Tukey) loss.
+    """
+    import open3d as o3d
 
-def _resize_nearest(img: NDArray, n: int) -> NDArray:
-    if img.shape[0] == n:
-        return img
-    idx = (np.arange(n) * img.shape[0] / n).astype(int)
-    return img[np.ix_(idx, idx)]
+    try:
+        win = crop_window_for(T_prev, m, K)
+    except ValueError:
+        return T_prev, 0.0, 0.0
+    if not (0 <= win.u < K.width and 0 <= win.v < K.height):
+        return T_prev, 0.0, 0.0
+    _, d_model, _ = renderer.render(m.name, T_prev, K, win)
+    model_pts = backproject_crop(d_model, win, K)
+    half = win.side_px / 2
+    obs = backproject(frame.depth_m, K, stride, (win.u - half, win.v - half, win.u + half + 1, win.v + half + 1))
+    c = transform(T_prev, m.centre[None])[0]
+    if len(obs):
+        obs = obs[np.linalg.norm(obs - c, axis=1) < m.radius_m + 0.02]
+    if len(model_pts) < 30 or len(obs) < 30:
+        return T_prev, 0.0, 0.0
+    target = to_o3d(model_pts)
+    target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
+    target.orient_normals_towards_camera_location(np.zeros(3))
+    source = to_o3d(obs)
+    loss = o3d.pipelines.registration.TukeyLoss(k=0.005)
+    reg = o3d.pipelines.registration.registration_icp(
+        source, target, ICP_MAX_CORRESPONDENCE_M, np.eye(4),
+        o3d.pipelines.registration.TransformationEstimationPointToPlane(loss),
+        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=ICP_ITERATIONS))
+    # reg maps observed points onto the model at T_prev: the object moved by its inverse.
+    T_new = inv(np.asarray(reg.transformation)) @ T_prev
+    _, d_new, _ = renderer.render(m.name, T_new, K, win)
+    _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_new.shape[0])
+    agree, _ = depth_agreement(d_new, d_obs, tol_m)
+    return T_new, float(reg.fitness), float(agree)

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from tightfit.perception.icp import icp_step
 from tightfit.perception.models import ObjectModel, PerceptionError
 from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
 from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
@@ -25,23 +26,30 @@ from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
+POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 
 
 class LearnedTracker(Tracker):
     """Tracks several objects with one network for all (the rendered prior carries the object)."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
-                 weights: str | pathlib.Path | None = None, iterations: int = 2, threads: int = 2) -> None:
+                 weights: str | pathlib.Path | None = None, iterations: int = 2, threads: int = 1,
+                 icp_polish: bool = False) -> None:
         super().__init__(camera, clock, models)
         from tightfit.perception.train import load_network
 
         path = pathlib.Path(weights) if weights is not None else DEFAULT_WEIGHTS
         if not path.exists():
             raise PerceptionError(f"no tracker weights at {path}: train with `tightfit tracker train`")
+        # One thread: batch-2 inference is ~3 ms on one core, while two OpenMP threads on a
+        # busy 2-core machine spin against other work and took ~400 ms (measured).
         torch.set_num_threads(threads)
         self.net = load_network(path)
         self.iterations = iterations
+        self.icp_polish = icp_polish
+        self.polish_kept = 0
         self.renderer = PriorRenderer(models)
+        self._icp_renderer = PriorRenderer(models, crop_px=96) if icp_polish else None
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
         K = self.camera.intrinsics
@@ -77,5 +85,16 @@ class LearnedTracker(Tracker):
             name, T, win, _, _, o_d = it
             _, d_new, _ = self.renderer.render(name, T, K, win)
             agree, _ = depth_agreement(d_new, o_d)
+            if self.icp_polish and agree >= MIN_AGREEMENT:
+                # Gate (DESIGN.md): ICP is precise when it converges and gross when it does not,
+                # so keep its answer only if the depth agrees better at a tight tolerance.
+                T_icp, _, agree_icp = icp_step(self._icp_renderer, self.models[name], T, frame, K,
+                                               tol_m=POLISH_TOL_M)
+                _, d_check, _ = self._icp_renderer.render(name, T, K, win)
+                _, o_check = crop_observed(frame.rgb, frame.depth_m, win, n=d_check.shape[0])
+                agree_net, _ = depth_agreement(d_check, o_check, POLISH_TOL_M)
+                if agree_icp > agree_net:
+                    T = T_icp
+                    self.polish_kept += 1
             out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
         return out

@@ -172,20 +172,27 @@ def train(cfg: TrainConfig, export_dir: str | pathlib.Path | None = None, progre
     log.write(json.dumps({"final": summary}) + "\n")
     log.close()
     if export_dir is not None:
-        export(net, cfg, summary, export_dir)
+        import sys
+
+        export(net, cfg, summary, export_dir, {"command": " ".join(["tightfit"] + sys.argv[1:])})
     return summary
 
 
-def export(net: TrackNet, cfg: TrainConfig, summary: dict, export_dir: str | pathlib.Path) -> pathlib.Path:
+def export(net: TrackNet, cfg: TrainConfig, summary: dict, export_dir: str | pathlib.Path,
+           extra: dict | None = None) -> pathlib.Path:
     """Write weights (float32 state dict) and a manifest saying how they were made."""
     d = pathlib.Path(export_dir)
     d.mkdir(parents=True, exist_ok=True)
     path = d / "tracknet.pt"
-    torch.save({"net": net.state_dict(), "width": net.width, "crop_px": net.crop_px}, path)
+    # float16 on disk halves the file (about 3 MB); loading converts back to float32.
+    half = {k: (v.half() if v.is_floating_point() else v) for k, v in net.state_dict().items()}
+    torch.save({"net": half, "width": net.width, "crop_px": net.crop_px, "dtype": "float16"}, path)
     objects = json.loads((pathlib.Path(cfg.data_dir) / "objects.json").read_text())
     manifest = {"weights": path.name, "train_config": asdict(cfg), "training": summary,
                 "data": {"dir": cfg.data_dir, "objects": objects["objects"], "generator_seed": objects["seed"],
-                         "generator_config": objects["config"]}}
+                         "generator_config": objects["config"],
+                         "pairs": summary.get("train_pairs", 0) + summary.get("val_pairs", 0)},
+                **(extra or {})}
     (d / "manifest.json").write_text(json.dumps(manifest, indent=2))
     return path
 
@@ -193,7 +200,7 @@ def export(net: TrackNet, cfg: TrainConfig, summary: dict, export_dir: str | pat
 def load_network(path: str | pathlib.Path) -> TrackNet:
     state = torch.load(path, weights_only=False, map_location="cpu")
     net = TrackNet(width=state["width"], crop_px=state["crop_px"])
-    net.load_state_dict(state["net"])
+    net.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state["net"].items()})
     return net.eval()
 
 
@@ -209,7 +216,7 @@ def evaluate_pairs(weights: str | pathlib.Path, data_dir: str | pathlib.Path, mo
     from tightfit.perception.synthetic import _rel
     from tightfit.robot.interfaces import CameraIntrinsics
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     net = load_network(weights)
     data = _load(load_shards(data_dir))
     names = json.loads((pathlib.Path(data_dir) / "objects.json").read_text())["objects"]

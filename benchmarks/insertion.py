@@ -1,0 +1,131 @@
+"""Insertion benchmark in the paper's Table I format: 12 seeds x 5 pegs per tracker.
+
+Run: `.venv/bin/python benchmarks/insertion.py [--trackers oracle,learned] [--seeds 12]`.
+Trials run in 2 worker processes; every finished trial is appended to
+benchmarks/results/insertion_trials.jsonl at once, and a rerun skips what is there (resumable,
+and one crashed trial never loses the others). Writes benchmarks/results/insertion.json.
+Targets (issue 5): >= 11/12 per peg, median total <= 60 s simulated, planning <= 0.5 s a trial,
+all 60 trials in <= 60 min wall on 2 cores.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, os.path.dirname(__file__))
+
+import numpy as np  # noqa: E402
+
+from _common import RESULTS, write_result  # noqa: E402
+
+TASKS = ["small_circle", "large_circle", "pear", "triangle", "rectangle"]
+PAPER = {  # Table I of the paper (FACTS.md)
+    "small_circle": {"success": 10, "planning_s_mean": 4.1, "total_s_mean": 94.8, "hand_actions_mean": 48.9},
+    "large_circle": {"success": 11, "planning_s_mean": 3.5, "total_s_mean": 88.8, "hand_actions_mean": 44.9},
+    "pear": {"success": 9, "planning_s_mean": 4.0, "total_s_mean": 77.9, "hand_actions_mean": 35.2},
+    "triangle": {"success": 8, "planning_s_mean": 3.7, "total_s_mean": 90.9, "hand_actions_mean": 27.4},
+    "rectangle": {"success": 9, "planning_s_mean": 6.2, "total_s_mean": 106.4, "hand_actions_mean": 40.9},
+}
+TRIALS_FILE = RESULTS / "insertion_trials.jsonl"
+
+
+def _hexagon():
+    from tightfit.geometry.profiles import Profile
+
+    t = np.linspace(0, 2 * np.pi, 6, endpoint=False)
+    return Profile.from_outline("hexagon", np.stack([0.022 * np.cos(t), 0.022 * np.sin(t)], axis=1))
+
+
+def _run(job: dict) -> dict:
+    import tightfit  # noqa: F401  (sets MUJOCO_GL in the worker)
+    from tightfit.experiments.trial import run_trial
+
+    profile = _hexagon() if job["task"] == "hexagon" else None
+    try:
+        r = run_trial(job["task"], job["seed"], tracker=job["tracker"], profile=profile,
+                      clearance_m=job["clearance_m"]).to_dict()
+    except Exception as err:  # never lose the sweep to one trial
+        r = {"task": job["task"], "seed": job["seed"], "tracker": job["tracker"], "success": False,
+             "reason": f"crash: {type(err).__name__}: {err}", "planning_s": 0.0, "total_s": 0.0, "wall_s": 0.0,
+             "hand_actions": 0}
+    return {**job, **{k: r[k] for k in ("success", "reason", "planning_s", "total_s", "wall_s", "hand_actions")}}
+
+
+def _key(j: dict) -> tuple:
+    return (j["tracker"], j["task"], j["seed"], round(j["clearance_m"] * 1e6))
+
+
+def summarise(rows: list[dict]) -> dict:
+    out = {}
+    for task in sorted({r["task"] for r in rows}):
+        rs = [r for r in rows if r["task"] == task]
+        ok = [r for r in rs if r["success"]]
+        tot = np.array([r["total_s"] for r in ok]) if ok else np.array([np.nan])
+        plan = np.array([r["planning_s"] for r in rs])
+        acts = np.array([r["hand_actions"] for r in ok]) if ok else np.array([np.nan])
+        fails: dict[str, int] = {}
+        for r in rs:
+            if not r["success"]:
+                key = r["reason"].split(":")[0]
+                fails[key] = fails.get(key, 0) + 1
+        out[task] = {"success": len(ok), "trials": len(rs),
+                     "planning_s_mean": round(float(plan.mean()), 3), "planning_s_std": round(float(plan.std()), 3),
+                     "total_s_mean": round(float(np.mean(tot)), 2), "total_s_std": round(float(np.std(tot)), 2),
+                     "total_s_median": round(float(np.median(tot)), 2),
+                     "hand_actions_mean": round(float(np.mean(acts)), 1), "hand_actions_std": round(float(np.std(acts)), 1),
+                     "failures": fails}
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trackers", default="oracle")
+    ap.add_argument("--seeds", type=int, default=12)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    trackers = args.trackers.split(",")
+    jobs = [{"tracker": t, "task": task, "seed": s, "clearance_m": 0.25e-3}
+            for t in trackers for task in TASKS for s in range(args.seeds)]
+    jobs += [{"tracker": trackers[0], "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in range(args.seeds)]
+    jobs += [{"tracker": trackers[0], "task": "large_circle", "seed": s, "clearance_m": 0.1e-3} for s in range(args.seeds)]
+    done = {}
+    if TRIALS_FILE.exists():
+        for line in TRIALS_FILE.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[_key(r)] = r
+    todo = [j for j in jobs if _key(j) not in done]
+    print(f"{len(jobs)} trials, {len(done)} already done, {len(todo)} to run", flush=True)
+    t0 = time.perf_counter()
+    TRIALS_FILE.parent.mkdir(parents=True, exist_ok=True)
+    with mp.get_context("spawn").Pool(args.workers) as pool, TRIALS_FILE.open("a") as f:
+        for k, r in enumerate(pool.imap_unordered(_run, todo), 1):
+            f.write(json.dumps(r) + "\n")
+            f.flush()
+            done[_key(r)] = r
+            print(f"[{k}/{len(todo)}] {r['tracker']} {r['task']} seed {r['seed']}: "
+                  f"{'OK' if r['success'] else r['reason']} ({r['total_s']:.0f} s sim, {r['wall_s']:.0f} s wall)", flush=True)
+    rows = [done[_key(j)] for j in jobs]
+    result = {"trials_per_object": args.seeds, "paper": PAPER,
+              "wall_s_this_run": round(time.perf_counter() - t0, 1),
+              "wall_s_sum_of_trials": round(sum(r["wall_s"] for r in rows), 1)}
+    for t in trackers:
+        result[t] = summarise([r for r in rows if r["tracker"] == t and r["task"] in TASKS
+                               and r["clearance_m"] == 0.25e-3])
+    hexa = [r for r in rows if r["task"] == "hexagon"]
+    result["user_outline"] = {"name": "hexagon", "tracker": trackers[0], "success": sum(r["success"] for r in hexa),
+                              "trials": len(hexa)}
+    tight = [r for r in rows if r["clearance_m"] == 0.1e-3]
+    result["clearance_0_1mm"] = {"object": "large_circle", "tracker": trackers[0],
+                                 "success": sum(r["success"] for r in tight), "trials": len(tight)}
+    path = write_result("insertion", result)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
