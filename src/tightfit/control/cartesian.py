@@ -17,6 +17,9 @@ from tightfit.robot.wam import IKError
 CARTESIAN_SPEED_M_S = 0.05
 JOINT_SPEED_RAD_S = 0.6
 IK_RESTARTS = 6
+# The arm misses by centimetres anyway; sub-millimetre IK residuals are irrelevant.
+IK_POSITION_TOL_M = 5e-4
+IK_ORIENTATION_TOL_RAD = 5e-3
 
 
 class CartesianArm:
@@ -48,13 +51,14 @@ class CartesianArm:
 
     def _ik_robust(self, T: NDArray[np.float64], q_init: NDArray[np.float64]) -> NDArray[np.float64]:
         """IK from q_init, then from a few seeded perturbations of it (the solve is local)."""
+        tol = dict(position_tol_m=IK_POSITION_TOL_M, orientation_tol_rad=IK_ORIENTATION_TOL_RAD)
         try:
-            return self.kin.ik(T, q_init=q_init)
+            return self.kin.ik(T, q_init=q_init, **tol)
         except IKError as first:
             rng = np.random.default_rng(0)
             for _ in range(IK_RESTARTS):
                 try:
-                    return self.kin.ik(T, q_init=q_init + rng.normal(0.0, 0.15, len(q_init)))
+                    return self.kin.ik(T, q_init=q_init + rng.normal(0.0, 0.15, len(q_init)), **tol)
                 except IKError:
                     pass
             raise first

@@ -35,3 +35,20 @@ class PatternPolicy:
             raise ValueError(f"rotation rate must be finite, got {w}")
         p = openhand.ROTATION_PATTERNS
         return self.gain * (w[0] * p["x"] + w[1] * p["y"])
+
+
+class LearnedPolicy:
+    """The paper's learned model g (tightfit.handmodel), from the committed weights.
+
+    g maps a desired rotation rate of the contact frame X about its x and y axes to tendon
+    velocities; at a centred grasp X is aligned with the palm axes, which is how the servo
+    loops express their rates.
+    """
+
+    def __init__(self, weights_path: str | None = None):
+        from tightfit.handmodel import HandPolicy as LearnedG
+
+        self.g = LearnedG.load(weights_path) if weights_path else LearnedG.load()
+
+    def predict(self, rot_rate_xy: ArrayLike) -> NDArray[np.float64]:
+        return np.asarray(self.g(np.asarray(rot_rate_xy, dtype=float).reshape(2)), dtype=float)

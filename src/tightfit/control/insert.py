@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tightfit.control.cartesian import CartesianArm
-from tightfit.control.hand_policy import HandPolicy, PatternPolicy
+from tightfit.control.hand_policy import HandPolicy, LearnedPolicy
 from tightfit.control.planning import Box, JointPlanner, PlanningScene
 from tightfit.control.servo import (
     EventLog,
@@ -87,7 +87,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     """Grasp the peg where the tracker sees it, tilt it, bring its edge into the hole, rotate it
     upright with the hand and spiral it down until the tracker sees it seated."""
     t_wall = time.perf_counter()
-    policy = policy or PatternPolicy()
+    policy = policy or LearnedPolicy()  # the paper's g; PatternPolicy is the hand-written baseline
     frame = manipulation_frame(peg.profile)
     symmetry = rotational_symmetry_order(peg.profile)
     d_o = frame.d_o_m
