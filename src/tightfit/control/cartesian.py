@@ -83,7 +83,7 @@ class CartesianArm:
 
     def plan_to(self, T_goal: NDArray[np.float64], time_limit_s: float = 0.5) -> float:
         """Collision-free joint-space move planned with RRTConnect; returns the planning time."""
-        path = self.planner.plan_to_pose(self.q_cmd, T_goal, time_limit_s)
+        path = self.planner.plan(self.q_cmd, self._ik_robust(T_goal, self.q_cmd), time_limit_s)
         self.planning_time_s += self.planner.last_planning_time_s
         span = float(np.max(np.abs(path[-1] - path[0])))
         self.arm.execute(path, duration_s=max(0.5, span / JOINT_SPEED_RAD_S), settle_s=0.3)

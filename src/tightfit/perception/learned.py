@@ -19,7 +19,7 @@ from tightfit.perception.icp import icp_step
 from tightfit.perception.models import ObjectModel, PerceptionError
 from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
 from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
-from tightfit.perception.se3 import apply_delta
+from tightfit.perception.se3 import apply_delta, delta_between
 from tightfit.perception.synthetic import _rel
 from tightfit.perception.tracker import Tracker, depth_agreement
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
@@ -27,6 +27,10 @@ from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
+# choice: ICP may only polish; a larger correction is the gross failure the gate is there for
+# (seen when the fingers close over a peg: ICP turned it by ~100 deg in one frame).
+POLISH_MAX_STEP_M = 0.003
+POLISH_MAX_STEP_RAD = float(np.radians(3.0))
 
 
 class LearnedTracker(Tracker):
@@ -93,7 +97,9 @@ class LearnedTracker(Tracker):
                 _, d_check, _ = self._icp_renderer.render(name, T, K, win)
                 _, o_check = crop_observed(frame.rgb, frame.depth_m, win, n=d_check.shape[0])
                 agree_net, _ = depth_agreement(d_check, o_check, POLISH_TOL_M)
-                if agree_icp > agree_net:
+                dt_icp, dw_icp = delta_between(T, T_icp)
+                small = np.linalg.norm(dt_icp) < POLISH_MAX_STEP_M and np.linalg.norm(dw_icp) < POLISH_MAX_STEP_RAD
+                if small and agree_icp > agree_net:
                     T = T_icp
                     self.polish_kept += 1
             out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
