@@ -27,6 +27,7 @@ from tightfit.control.tracking import PoseTracker, poses_or_raise
 from tightfit.geometry.insertion import (
     edge_target,
     manipulation_frame,
+    narrow_axis,
     rotational_symmetry_order,
     start_angle_rad,
     yaw_error_rad,
@@ -88,7 +89,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     upright with the hand and spiral it down until the tracker sees it seated."""
     t_wall = time.perf_counter()
     policy = policy or LearnedPolicy()  # the paper's g; PatternPolicy is the hand-written baseline
-    frame = manipulation_frame(peg.profile)
+    axis = narrow_axis(peg.profile) if config.grasp_axis == "narrow" else None
+    frame = manipulation_frame(peg.profile, axis)
     symmetry = rotational_symmetry_order(peg.profile)
     d_o = frame.d_o_m
     lo, hi = openhand.GRASP_WIDTH_RANGE_M

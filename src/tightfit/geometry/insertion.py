@@ -63,10 +63,16 @@ class ManipulationFrame:
         return T
 
 
-def manipulation_frame(profile: Profile) -> ManipulationFrame:
+def narrow_axis(profile: Profile) -> NDArray[np.float64]:
+    """Unit direction across the outline's smallest width (normal of an edge)."""
+    return min(profile.edge_normals, key=lambda u: profile.width(u))
+
+
+def manipulation_frame(profile: Profile, axis: NDArray[np.float64] | None = None) -> ManipulationFrame:
     """PCA of the face point cloud and m = argmax_f pi_1 . (f - F_c) (paper, appendix eq. 9).
 
-    Axes are made deterministic: pi_1's larger component is positive (for a circle, whose
+    `axis` replaces pi_1 by another direction (e.g. the narrow axis, for hands that hold an
+    outline better across its small width). Axes are made deterministic: pi_1's larger component is positive (for a circle, whose
     covariance is isotropic, pi_1 is then the x axis), pi_2 = z x pi_1. Among points tied for
     the maximum (a flat edge), m is the one nearest the pi_1 line through F_c.
     """
@@ -74,7 +80,9 @@ def manipulation_frame(profile: Profile) -> ManipulationFrame:
     Fc = F.mean(axis=0)
     cov = np.cov((F - Fc).T)
     w, V = np.linalg.eigh(cov)
-    if np.isclose(w[0], w[1], rtol=1e-3):
+    if axis is not None:  # a caller-chosen grasp axis instead of the principal one
+        pi_1 = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    elif np.isclose(w[0], w[1], rtol=1e-3):
         pi_1 = np.array([1.0, 0.0])
     else:
         pi_1 = V[:, int(np.argmax(w))]

@@ -23,6 +23,7 @@ class InsertionConfig:
     gamma_m: float = 0.0015  # translation servo: xy alignment tolerance
     sigma_m: float = 0.002  # translation servo: step length
     approach_above_m: float = 0.03  # where the planned move leaves M above the rim
+    grasp_axis: str = "pi_1"  # "pi_1" (paper: the principal axis, widest grasp) or "narrow"
     grasp_below_top_m: float = 0.022  # commanded fingertip height below the peg's top face
     lift_m: float = 0.10
     grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
