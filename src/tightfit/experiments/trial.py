@@ -58,10 +58,14 @@ def make_tracker(kind: str, wc: Workcell):
 
 
 def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "oracle", profile: Profile | None = None,
-              clearance_m: float = 0.25e-3, config: InsertionConfig | None = None, video=None) -> TrialResult:
+              clearance_m: float = 0.25e-3, config: InsertionConfig | None = None, video=None,
+              workcell_overrides: dict | None = None, tracker_factory=None) -> TrialResult:
+    """Run one trial. workcell_overrides: extra WorkcellConfig fields (e.g. a fixed hole_pose);
+    tracker_factory(wc) replaces the named tracker (tests use it for scripted failures)."""
     t_wall = time.perf_counter()
     cfg = config or default_config(task)
-    wc = Workcell(WorkcellConfig(peg=task, profile=profile, seed=seed, clearance_m=clearance_m))
+    wc = Workcell(WorkcellConfig(peg=task, profile=profile, seed=seed, clearance_m=clearance_m,
+                                 **(workcell_overrides or {})))
     gt = wc.ground_truth()
 
     def watchdog(w: Workcell) -> None:
@@ -73,7 +77,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "oracle"
         from tightfit.experiments.render import attach_video
 
         writer = attach_video(wc, video)
-    trk = make_tracker(tracker, wc)
+    trk = tracker_factory(wc) if tracker_factory else make_tracker(tracker, wc)
     peg = PegModel(profile=wc.config.peg_profile, height_m=PEG_HEIGHT_M, hole_depth_m=HOLE_DEPTH_M,
                    hole_clearance_m=clearance_m, peg_name=wc.peg_name, hole_name=wc.hole_name)
     planning_s, actions, phases = 0.0, 0, []

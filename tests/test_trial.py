@@ -1,0 +1,75 @@
+"""Whole trials: one full insertion, and the ways a trial must end cleanly with a reason."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tightfit.control.tracking import TrackedPose
+from tightfit.experiments.oracle import OracleTracker
+from tightfit.experiments.trial import run_trial
+from tightfit.geometry.profiles import Profile
+
+
+def test_full_trial_inserts_the_large_circle_with_the_oracle() -> None:
+    r = run_trial("large_circle", seed=1, tracker="oracle")
+    assert r.success, r
+    assert r.depth_mm > 24.0 and r.tilt_deg < 2.0
+    assert 0 < r.planning_s < 0.5 and r.total_s < 120 and r.hand_actions > 0
+    assert [p[0] for p in r.phases][:3] == ["grasp", "rotate_beta0", "move_above"]
+
+
+def test_unreachable_hole_ends_the_trial_with_a_reason() -> None:
+    r = run_trial("large_circle", seed=0, workcell_overrides={"hole_pose": (0.05, 0.12, 0.0)})  # under the arm
+    assert not r.success and r.reason.startswith(("unreachable", "aborted"))
+
+
+def test_peg_too_large_for_the_hand_is_refused() -> None:
+    big = Profile.from_outline("big", [[-0.06, -0.015], [0.06, -0.015], [0.06, 0.015], [-0.06, 0.015]])
+    r = run_trial("big", seed=0, profile=big)
+    assert not r.success and "too large" in r.reason
+
+
+class _LosesTrack(OracleTracker):
+    """The oracle until 8 s of simulated time, then reports the peg lost."""
+
+    def get_poses(self):
+        poses = dict(super().get_poses())
+        if self.wc.clock.now() > 8.0:
+            p = poses[self.wc.peg_name]
+            poses[self.wc.peg_name] = TrackedPose(p.T_world, p.time_s, 0.0, lost=True)
+        return poses
+
+
+def test_lost_track_ends_the_trial_with_a_reason() -> None:
+    r = run_trial("large_circle", seed=0, tracker_factory=_LosesTrack)
+    assert not r.success and r.reason.startswith("tracker_lost")
+    assert 8.0 < r.total_s < 20.0
+
+
+def test_same_seed_same_trial() -> None:
+    a = run_trial("triangle", seed=1)
+    b = run_trial("triangle", seed=1)
+    assert (a.success, a.reason, a.total_s, a.hand_actions, a.depth_mm) == (b.success, b.reason, b.total_s, b.hand_actions, b.depth_mm)
+
+
+def test_controller_never_reads_ground_truth(monkeypatch) -> None:
+    """Every ground-truth read during a trial comes from the evaluator or the oracle tracker."""
+    import inspect
+
+    from tightfit.sim import evaluation
+
+    callers: set[str] = set()
+    real = evaluation.body_pose
+
+    def spy(*args, **kwargs):
+        for frame in inspect.stack()[1:]:
+            if not frame.filename.endswith("evaluation.py"):
+                callers.add(frame.filename.replace("\\", "/"))
+                break
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(evaluation, "body_pose", spy)
+    run_trial("large_circle", seed=1)
+    assert callers, "the spy saw nothing: the test would pass vacuously"
+    assert not [c for c in callers if "/tightfit/control/" in c], callers
+    assert all(c.endswith(("experiments/oracle.py", "experiments/trial.py")) for c in callers), callers
