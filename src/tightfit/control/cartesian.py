@@ -19,7 +19,7 @@ JOINT_SPEED_RAD_S = 0.6
 IK_RESTARTS = 6
 # The arm misses by centimetres anyway; sub-millimetre IK residuals are irrelevant.
 IK_POSITION_TOL_M = 5e-4
-IK_ORIENTATION_TOL_RAD = 5e-3
+IK_ORIENTATION_TOL_RAD = 2e-2  # ~1 deg: the hand servos the peg tilt from the tracker anyway
 
 
 class CartesianArm:

@@ -34,7 +34,8 @@ from tightfit.geometry.insertion import (
 )
 from tightfit.geometry.profiles import Profile
 from tightfit.robot import openhand
-from tightfit.robot.interfaces import Clock, Hand, Arm
+from tightfit.robot.interfaces import Arm, Clock, Hand
+from tightfit.robot.wam import IKError
 from tightfit.tasks.insertion import InsertionConfig
 
 HOLE_BLOCK_MARGIN_M = 0.02
@@ -149,7 +150,20 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         clock.sleep(0.3)
     else:
         raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
-    cart.move_by([0.0, 0.0, config.lift_m])
+    for fraction in (1.0, 0.6, 0.35):  # near the workspace edge the wrist may not reach a full lift
+        try:
+            cart.move_by([0.0, 0.0, fraction * config.lift_m])
+            break
+        except IKError:
+            continue
+    # From here on the peg hangs below the hand: the planner must keep it off the table and hole.
+    planner.scene.tool_spheres = planner.scene.tool_spheres + [
+        (np.array([0.0, 0.0, z]), peg.profile.max_width_m / 2 + 0.005)
+        for z in np.linspace(0.12, 0.12 + peg.height_m, 4)]
+    # Match the hole's yaw now, high above everything, while the peg is upright: the hand
+    # cannot turn it about the vertical, and a large wrist turn later would sweep it around.
+    log.phase("align_yaw", clock.now())
+    _align_yaw(ctx, symmetry)
 
     # --- tilt by beta0 in the hand (Alg. 2) -----------------------------------------------
     h = peg.height_m - config.grasp_below_top_m
@@ -202,9 +216,9 @@ def _rot_z(a: float) -> NDArray[np.float64]:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _align_yaw(ctx: ServoContext, symmetry: int, tol_rad: float = np.radians(0.5)) -> None:
+def _align_yaw(ctx: ServoContext, symmetry: int, tol_rad: float = np.radians(0.3)) -> None:
     """Turn the flange about the vertical until the tracked peg yaw matches the hole's."""
-    for _ in range(3):
+    for _ in range(4):
         T_peg, T_hole = ctx.poses()
         e = yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry)
         if abs(e) < tol_rad:
