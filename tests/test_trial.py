@@ -15,7 +15,7 @@ def test_full_trial_inserts_the_large_circle_with_the_oracle() -> None:
     assert r.success, r
     assert r.depth_mm > 24.0 and r.tilt_deg < 2.0
     assert 0 < r.planning_s < 0.5 and r.total_s < 120 and r.hand_actions > 0
-    assert [p[0] for p in r.phases][:3] == ["grasp", "rotate_beta0", "move_above"]
+    assert [p[0] for p in r.phases][:4] == ["grasp", "align_yaw", "rotate_beta0", "move_above"]
 
 
 def test_unreachable_hole_ends_the_trial_with_a_reason() -> None:
