@@ -37,8 +37,9 @@ def main() -> None:
     ap.add_argument("--no-unseen", action="store_true")
     ap.add_argument("--iterations", type=int, default=2)
     args = ap.parse_args()
-    trackers = {"learned": LearnedTracker, "icp": ICPTracker}
-    kwargs = {"learned": {"iterations": args.iterations}}
+    trackers = {"learned": LearnedTracker, "learned_icp_polish": LearnedTracker, "icp": ICPTracker}
+    kwargs = {"learned": {"iterations": args.iterations},
+              "learned_icp_polish": {"iterations": args.iterations, "icp_polish": True}}
     result = {"sequences": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
     seconds = {t: 0.0 for t in trackers}
     frames = {t: 0 for t in trackers}
@@ -68,8 +69,7 @@ def main() -> None:
             result["init_pose"].update(info["init_pose"])
         print(json.dumps({label: {k: {t: (v[t]["trans_mean_mm"], v[t]["rot_mean_deg"], v[t]["adds_auc"], v[t]["lost"])
                                        for t in trackers} for k, v in per.items()}, "info": info}), flush=True)
-    result["rate_hz"] = {"learned_peg_and_hole": round(frames["learned"] / max(seconds["learned"], 1e-9), 1),
-                         "icp_peg_and_hole": round(frames["icp"] / max(seconds["icp"], 1e-9), 1)}
+    result["rate_hz"] = {f"{t}_peg_and_hole": round(frames[t] / max(seconds[t], 1e-9), 1) for t in trackers}
     manifest = pathlib.Path(DEFAULT_WEIGHTS).with_name("manifest.json")
     result["settings"] = {
         "duration_s": args.duration, "frame_rate_hz": 30.0, "learned_iterations": args.iterations,
@@ -80,6 +80,10 @@ def main() -> None:
         "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
                 "the two trackers run one after the other in one process on the 2-core machine",
         "start": "both trackers start from the initial pose estimate at t=0 (object on the table)",
+        "trackers": {"learned": "network only (default LearnedTracker)",
+                     "learned_icp_polish": "network + gated point-to-plane ICP polish (kept only if the depth "
+                                           "agrees better at 2 mm and the pose moved under 8 mm / 6 deg since the previous frame)",
+                     "icp": "depth-only point-to-plane ICP baseline"},
         "weights_manifest": json.loads(manifest.read_text()) if manifest.exists() else None,
     }
     result["wall_seconds"] = round(time.time() - t_all, 1)

@@ -189,6 +189,12 @@ def _rotation_z_to(n: NDArray) -> NDArray:
 def _snap_upright(T: NDArray, m: ObjectModel, n: NDArray, d0: float, max_tilt_deg: float = 20.0) -> NDArray:
     """Stand the object on the plane (z along n, lowest face on it) keeping its yaw and xy."""
     tilt = np.degrees(np.arccos(np.clip(T[:3, 2] @ n, -1, 1)))
+    if tilt > 180.0 - max_tilt_deg:
+        # Upside down: a prism fits its depth image as well flipped (a cylinder exactly), but
+        # an object standing on the table is upright. Turn it over about its own centre.
+        Rx = np.diag([1.0, -1.0, -1.0])
+        T = T @ make_T(Rx, m.centre - Rx @ m.centre)
+        tilt = 180.0 - tilt
     if tilt > max_tilt_deg:
         return T  # not standing: leave the registration's answer alone
     R_up = _rotation_z_to(n)

@@ -27,10 +27,11 @@ from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
-# choice: ICP may only polish; a larger correction is the gross failure the gate is there for
-# (seen when the fingers close over a peg: ICP turned it by ~100 deg in one frame).
-POLISH_MAX_STEP_M = 0.003
-POLISH_MAX_STEP_RAD = float(np.radians(3.0))
+# choice: an ICP pose that moved more than this since the previous frame (1/30 s) is the gross
+# failure the gate is there for (seen when the fingers close over a peg: ICP turned it by
+# ~100 deg in one frame); the carried peg moves under ~3 mm and ~1 deg a frame.
+POLISH_MAX_STEP_M = 0.008
+POLISH_MAX_STEP_RAD = float(np.radians(6.0))
 
 
 class LearnedTracker(Tracker):
@@ -97,7 +98,9 @@ class LearnedTracker(Tracker):
                 _, d_check, _ = self._icp_renderer.render(name, T, K, win)
                 _, o_check = crop_observed(frame.rgb, frame.depth_m, win, n=d_check.shape[0])
                 agree_net, _ = depth_agreement(d_check, o_check, POLISH_TOL_M)
-                dt_icp, dw_icp = delta_between(T, T_icp)
+                # The bound is on the motion since the previous frame, not on the correction of
+                # the network's answer: the network's own rotation noise must be undoable.
+                dt_icp, dw_icp = delta_between(T_cam_prev[name], T_icp)
                 small = np.linalg.norm(dt_icp) < POLISH_MAX_STEP_M and np.linalg.norm(dw_icp) < POLISH_MAX_STEP_RAD
                 if small and agree_icp > agree_net:
                     T = T_icp
