@@ -126,7 +126,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      period_s: float, descend_m_s: float, action_s: float = 0.2,
                      centring_gain: float = 0.5, max_centring_step_m: float = 0.001,
                      upright_gain_per_s: float = 2.0, max_preload_m: float = 0.004,
-                     hover_xy_m: float = 0.0001) -> bool:
+                     hover_xy_m: float = 0.0001,
+                     yaw_error: Callable[[NDArray, NDArray], float] | None = None,
+                     yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5)) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -179,7 +181,13 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         phase = 2 * np.pi * t / period_s
         amp = amplitude_rad * min(1.0, t / period_s)  # grow the spiral out from the centre
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
-        ctx.arm.move_by([step_xy[0], step_xy[1], -dz], block=False)
+        T_cmd = ctx.arm.T_cmd()
+        T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
+        if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
+            yaw_step = float(np.clip(-yaw_gain * yaw_error(T_peg, T_hole), -max_yaw_step_rad, max_yaw_step_rad))
+            c, s_ = np.cos(yaw_step), np.sin(yaw_step)
+            T_cmd[:3, :3] = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ T_cmd[:3, :3]
+        ctx.arm.move_to(T_cmd, block=False)
         ctx.hand.set_actuators(a, duration_s=action_s)
         ctx.log.hand_actions += 1
     return False
