@@ -12,7 +12,7 @@ import pytest
 from tightfit.control.cartesian import CartesianArm
 from tightfit.control.hand_policy import PatternPolicy
 from tightfit.control.servo import ServoContext, rotation_servo, spiral_insertion, translation_servo
-from tightfit.control.tracking import TrackedPose, TrackerLost
+from tightfit.control.tracking import ObjectPose, TrackerLost
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
 from tightfit.robot.wam import WamKinematics, WamParams
@@ -111,7 +111,9 @@ class FakeWorld:
         return T
 
     def get_poses(self):
-        return {"peg": TrackedPose(self.T_world_peg(), lost=self.lost), "hole": TrackedPose(self.T_world_hole)}
+        t = self.clock.now()
+        return {"peg": ObjectPose("peg", self.T_world_peg(), 1.0, self.lost, t),
+                "hole": ObjectPose("hole", self.T_world_hole, 1.0, False, t)}
 
 
 def _ctx(world: FakeWorld) -> ServoContext:

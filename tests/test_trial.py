@@ -4,8 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tightfit.control.tracking import TrackedPose
-from tightfit.experiments.oracle import OracleTracker
+import dataclasses
+
+from tightfit.sim.oracle_tracker import OracleTracker
 from tightfit.experiments.trial import run_trial
 from tightfit.geometry.profiles import Profile
 
@@ -34,9 +35,10 @@ class _LosesTrack(OracleTracker):
 
     def get_poses(self):
         poses = dict(super().get_poses())
-        if self.wc.clock.now() > 8.0:
-            p = poses[self.wc.peg_name]
-            poses[self.wc.peg_name] = TrackedPose(p.T_world, p.time_s, 0.0, lost=True)
+        if self.clock.now() > 8.0:
+            for name, p in poses.items():
+                if not name.endswith("_hole"):
+                    poses[name] = dataclasses.replace(p, lost=True, confidence=0.0)
         return poses
 
 
@@ -72,4 +74,4 @@ def test_controller_never_reads_ground_truth(monkeypatch) -> None:
     run_trial("large_circle", seed=1)
     assert callers, "the spy saw nothing: the test would pass vacuously"
     assert not [c for c in callers if "/tightfit/control/" in c], callers
-    assert all(c.endswith(("experiments/oracle.py", "experiments/trial.py")) for c in callers), callers
+    assert all(c.endswith(("sim/oracle_tracker.py", "experiments/trial.py")) for c in callers), callers

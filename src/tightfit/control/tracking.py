@@ -1,27 +1,20 @@
-"""What the controller needs from a tracker: world poses of named objects, or 'lost'."""
+"""What the controller needs from a tracker: world poses of named objects, or 'lost'.
+
+Any tracker of tightfit.perception (learned, ICP, noisy) or the oracle of tightfit.sim fits:
+get_poses() returns {name: ObjectPose}.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Mapping, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-
-@dataclass(frozen=True)
-class TrackedPose:
-    """A tracked object's pose in the world frame at a camera frame time."""
-
-    T_world: NDArray[np.float64]
-    time_s: float = 0.0
-    confidence: float = 1.0
-    lost: bool = False
+from tightfit.perception.tracker import ObjectPose
 
 
 class PoseTracker(Protocol):
-    """Anything with get_poses(): the learned tracker, ICP, the oracle, a scripted fake."""
-
-    def get_poses(self) -> Mapping[str, TrackedPose]: ...
+    def get_poses(self) -> Mapping[str, ObjectPose]: ...
 
 
 class TrackerLost(RuntimeError):
@@ -34,7 +27,10 @@ def poses_or_raise(tracker: PoseTracker, *names: str) -> list[NDArray[np.float64
     out = []
     for name in names:
         p = poses.get(name)
-        if p is None or p.lost or not np.all(np.isfinite(p.T_world)):
+        if p is None or p.lost or not np.all(np.isfinite(p.T_world_obj)):
             raise TrackerLost(f"tracker lost {name!r}")
-        out.append(np.asarray(p.T_world, dtype=float))
+        out.append(np.asarray(p.T_world_obj, dtype=float))
     return out
+
+
+__all__ = ["ObjectPose", "PoseTracker", "TrackerLost", "poses_or_raise"]

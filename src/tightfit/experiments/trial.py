@@ -49,12 +49,41 @@ class TrialResult:
         return dataclasses.asdict(self)
 
 
-def make_tracker(kind: str, wc: Workcell):
-    if kind == "oracle":
-        from tightfit.experiments.oracle import OracleTracker
+TRACKERS = ("learned", "icp", "oracle", "noise5", "noise10")
 
+
+class InitialPoseFailed(RuntimeError):
+    pass
+
+
+def make_tracker(kind: str, wc: Workcell):
+    """A tracker on the workcell camera and clock, started from the single-shot initial pose
+    estimate of the objects on the table (the oracle starts from ground truth)."""
+    if kind not in TRACKERS:
+        raise ValueError(f"unknown tracker {kind!r}; choose from {', '.join(TRACKERS)}")
+    from tightfit.sim.oracle_tracker import OracleTracker
+
+    if kind == "oracle":
         return OracleTracker(wc)
-    raise ValueError(f"unknown tracker {kind!r} (available now: oracle)")
+    if kind in ("noise5", "noise10"):  # the paper's ablation: uniform pose noise on the tracker
+        from tightfit.perception.noise import NoisyTracker
+
+        return NoisyTracker.level(OracleTracker(wc), kind, seed=wc.config.seed)
+    from tightfit.perception.icp import ICPTracker
+    from tightfit.perception.init_pose import InitialPoseEstimator
+    from tightfit.perception.learned import LearnedTracker
+    from tightfit.sim.tracking_models import workcell_models
+
+    models = list(workcell_models(wc.config.peg_profile))
+    cam = wc.robot.camera
+    est = InitialPoseEstimator(models).estimate(cam.latest_frame(), cam.intrinsics, cam.T_world_cam)
+    missing = [n for n, r in est.items() if not r.success]
+    if missing or len(est) < len(models):
+        raise InitialPoseFailed(f"initial pose estimation found no fit for {missing or 'some objects'}")
+    cls = LearnedTracker if kind == "learned" else ICPTracker
+    tracker = cls(cam, wc.robot.clock, models)
+    tracker.initialize({n: r.T_world_obj for n, r in est.items()})
+    return tracker
 
 
 def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "oracle", profile: Profile | None = None,
@@ -77,7 +106,13 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "oracle"
         from tightfit.experiments.render import attach_video
 
         writer = attach_video(wc, video)
-    trk = tracker_factory(wc) if tracker_factory else make_tracker(tracker, wc)
+    try:
+        trk = tracker_factory(wc) if tracker_factory else make_tracker(tracker, wc)
+    except InitialPoseFailed as err:
+        wc.close()
+        return TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=False, reason=f"init_failed: {err}",
+                           planning_s=0.0, total_s=0.0, wall_s=round(time.perf_counter() - t_wall, 2),
+                           hand_actions=0, depth_mm=0.0, tilt_deg=0.0, phases=[])
     peg = PegModel(profile=wc.config.peg_profile, height_m=PEG_HEIGHT_M, hole_depth_m=HOLE_DEPTH_M,
                    hole_clearance_m=clearance_m, peg_name=wc.peg_name, hole_name=wc.hole_name)
     planning_s, actions, phases = 0.0, 0, []
