@@ -84,7 +84,7 @@ def summarise(rows: list[dict]) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--trackers", default="oracle")
+    ap.add_argument("--trackers", default="oracle,learned", help="first one also runs the hexagon and 0.1 mm rows")
     ap.add_argument("--seeds", type=int, default=12)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()

@@ -20,13 +20,13 @@ def test_full_trial_inserts_the_large_circle_with_the_oracle() -> None:
 
 
 def test_unreachable_hole_ends_the_trial_with_a_reason() -> None:
-    r = run_trial("large_circle", seed=0, workcell_overrides={"hole_pose": (0.05, 0.12, 0.0)})  # under the arm
+    r = run_trial("large_circle", seed=0, tracker="oracle", workcell_overrides={"hole_pose": (0.05, 0.12, 0.0)})  # under the arm
     assert not r.success and r.reason.startswith(("unreachable", "aborted"))
 
 
 def test_peg_too_large_for_the_hand_is_refused() -> None:
     big = Profile.from_outline("big", [[-0.06, -0.015], [0.06, -0.015], [0.06, 0.015], [-0.06, 0.015]])
-    r = run_trial("big", seed=0, profile=big)
+    r = run_trial("big", seed=0, tracker="oracle", profile=big)
     assert not r.success and "too large" in r.reason
 
 
@@ -43,14 +43,14 @@ class _LosesTrack(OracleTracker):
 
 
 def test_lost_track_ends_the_trial_with_a_reason() -> None:
-    r = run_trial("large_circle", seed=0, tracker_factory=_LosesTrack)
+    r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=_LosesTrack)
     assert not r.success and r.reason.startswith("tracker_lost")
     assert 8.0 < r.total_s < 20.0
 
 
 def test_same_seed_same_trial() -> None:
-    a = run_trial("triangle", seed=1)
-    b = run_trial("triangle", seed=1)
+    a = run_trial("triangle", seed=1, tracker="oracle")
+    b = run_trial("triangle", seed=1, tracker="oracle")
     assert (a.success, a.reason, a.total_s, a.hand_actions, a.depth_mm) == (b.success, b.reason, b.total_s, b.hand_actions, b.depth_mm)
 
 
@@ -71,7 +71,7 @@ def test_controller_never_reads_ground_truth(monkeypatch) -> None:
         return real(*args, **kwargs)
 
     monkeypatch.setattr(evaluation, "body_pose", spy)
-    run_trial("large_circle", seed=1)
+    run_trial("large_circle", seed=1, tracker="oracle")
     assert callers, "the spy saw nothing: the test would pass vacuously"
     assert not [c for c in callers if "/tightfit/control/" in c], callers
     assert all(c.endswith(("sim/oracle_tracker.py", "experiments/trial.py")) for c in callers), callers

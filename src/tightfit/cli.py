@@ -79,7 +79,7 @@ def demo(
 def run(
     object: str = typer.Option("large_circle", "--object", help="peg name"),
     seed: int = typer.Option(0),
-    tracker: str = typer.Option("oracle", help="learned | icp | oracle (ground truth, an upper bound) | noise5 | noise10"),
+    tracker: str = typer.Option("learned", help="learned | icp | oracle (ground truth, an upper bound) | noise5 | noise10"),
     video: Optional[pathlib.Path] = typer.Option(None, help="write a video of the trial (.mp4 or .gif)"),
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:

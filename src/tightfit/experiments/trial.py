@@ -86,7 +86,7 @@ def make_tracker(kind: str, wc: Workcell):
     return tracker
 
 
-def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "oracle", profile: Profile | None = None,
+def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned", profile: Profile | None = None,
               clearance_m: float = 0.25e-3, config: InsertionConfig | None = None, video=None,
               workcell_overrides: dict | None = None, tracker_factory=None) -> TrialResult:
     """Run one trial. workcell_overrides: extra WorkcellConfig fields (e.g. a fixed hole_pose);
