@@ -205,7 +205,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     log.phase("spiral", clock.now())
     seated = spiral_insertion(ctx, config.seated_tol_m, config.spiral_timeout_s, config.spiral_amplitude_rad,
                               config.spiral_period_s, config.spiral_descend_m_s,
-                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
+                              yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
+                              if config.spiral_yaw_servo else None)
     log.phase("done", clock.now())
     return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                             planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

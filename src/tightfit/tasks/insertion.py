@@ -34,6 +34,7 @@ class InsertionConfig:
     spiral_period_s: float = 2.0
     spiral_descend_m_s: float = 0.004
     spiral_timeout_s: float = 60.0
+    spiral_yaw_servo: bool = False  # keep matching the hole's yaw with the arm during the spiral
     seated_tol_m: float = 0.001
     timeout_s: float = 300.0
 
@@ -43,7 +44,10 @@ TASKS = tuple(PEG_PROFILES)
 
 def default_config(task: str = "large_circle") -> InsertionConfig:
     """The tuned configuration for a task (the same for every peg unless a peg needs otherwise)."""
-    if task not in TASKS:
-        # A user-defined outline gets the default numbers: they are geometry-agnostic.
-        return InsertionConfig()
+    if task in ("triangle", "rectangle"):
+        # Sharp-cornered outlines need the yaw within ~0.3 deg (the paper saw the same): keep
+        # servoing it during the spiral. For rounded outlines it only stirs the peg (pear:
+        # 3/12 with it, 9/12 without, oracle tracker).
+        return InsertionConfig(spiral_yaw_servo=True)
+    # Every other peg, a user-defined outline included, gets the defaults: they are geometry-agnostic.
     return InsertionConfig()
