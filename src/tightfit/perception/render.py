@@ -18,6 +18,7 @@ from numpy.typing import NDArray  # noqa: E402
 
 from tightfit.perception.models import ObjectModel, PerceptionError  # noqa: E402
 from tightfit.robot.interfaces import CameraIntrinsics  # noqa: E402
+from tightfit.rendering import metric_depth  # noqa: E402
 
 CROP_PX = 64  # network input resolution (DESIGN.md prototype: 64x64 was enough on CPU)
 CROP_MARGIN = 1.25  # choice: crop side = margin x projected bounding-sphere diameter
@@ -141,14 +142,7 @@ class PriorRenderer:
 
 def _metric_depth(zbuf: NDArray[np.float32]) -> NDArray[np.float32]:
     """Metric depth from MuJoCo's reversed-Z buffer with our near/far planes (0 = cleared)."""
-    zn, zf = np.float32(ZNEAR_M), np.float32(ZFAR_M)
-    c = -(zf + zn) / (zf - zn)
-    d = -(np.float32(2) * zf * zn) / (zf - zn)
-    c = np.float32(-0.5) * c - np.float32(0.5)
-    d = np.float32(-0.5) * d
-    depth = np.zeros(zbuf.shape, dtype=np.float32)
-    np.divide(d, zbuf + c, out=depth, where=zbuf > 0)
-    return depth
+    return metric_depth(zbuf, ZNEAR_M, ZFAR_M)
 
 
 def add_model_to_spec(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel, prefix: str) -> mujoco.MjsGeom:

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtri
 
 from tightfit.robot.interfaces import Camera, CameraIntrinsics, RGBDFrame
+from tightfit.rendering import metric_depth
 
 # --- D415-like sensor constants (FACTS.md where facts, "choice" where ours) -------------------
 IMAGE_WIDTH_PX = 640
@@ -279,19 +280,7 @@ class _RgbdRenderer:
     def _metric_depth(self, zbuf: NDArray[np.float32]) -> NDArray[np.float32]:
         """Metric depth along the optical axis from MuJoCo's reversed-Z depth buffer."""
         extent = self._model.stat.extent
-        # Near/far in float32, as glFrustum sees them (the same coefficients as mujoco.Renderer).
-        znear = np.float32(self._model.vis.map.znear * extent)
-        zfar = np.float32(self._model.vis.map.zfar * extent)
-        c = -(zfar + znear) / (zfar - znear)
-        d = -(np.float32(2) * zfar * znear) / (zfar - znear)
-        c = np.float32(-0.5) * c - np.float32(0.5)
-        d = np.float32(-0.5) * d
-        # float32 suffices here (Renderer uses float64): with reversed Z the buffer value is
-        # ~znear/depth, far above c ~ znear/zfar, so the relative error stays ~1e-7 (0.1 um at 1 m).
-        # A cleared (untouched) pixel reads 0 with ZEROFAR: that is "no surface".
-        depth = np.zeros(zbuf.shape, dtype=np.float32)
-        np.divide(d, zbuf + c, out=depth, where=zbuf > 0)
-        return depth
+        return metric_depth(zbuf, self._model.vis.map.znear * extent, self._model.vis.map.zfar * extent)
 
     def close(self) -> None:
         """Free the GL context."""
