@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tightfit.geometry.insertion import rotational_symmetry_order
 from tightfit.geometry.profiles import Profile, get_profile
 from tightfit.perception.models import CheckerTexture, ObjectModel, box_mesh, merge_meshes
 from tightfit.sim.objects import (HOLE_FLOOR_THICKNESS_M, HOLE_RGBA, PEG_COLOURS, PEG_HEIGHT_M,
@@ -20,20 +21,12 @@ def _rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def profile_symmetries(profile: Profile, tol_m: float = 2e-4) -> tuple[list[np.ndarray], bool]:
+def profile_symmetries(profile: Profile) -> tuple[list[np.ndarray], bool]:
     """Rotations about z that map the outline onto itself (and whether it is a circle)."""
-    v = profile.vertices
-    r = np.linalg.norm(v, axis=1)
-    if len(v) >= 32 and np.ptp(r) < tol_m:
+    order = rotational_symmetry_order(profile)
+    if order >= 12:  # fits at any yaw (geometry.insertion's convention)
         return [], True
-    syms = []
-    for k in range(1, 12):
-        a = 2 * np.pi * k / 12
-        w = v @ _rot_z(a)[:2, :2].T
-        d = np.min(np.linalg.norm(w[:, None] - v[None], axis=2), axis=1)
-        if np.max(d) < tol_m:
-            syms.append(_rot_z(a))
-    return syms, False
+    return [_rot_z(2 * np.pi * k / order) for k in range(1, order)], False
 
 
 def peg_model(profile: Profile | str, height_m: float = PEG_HEIGHT_M, textured: bool = True) -> ObjectModel:
