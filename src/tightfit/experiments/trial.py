@@ -102,10 +102,6 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
             raise TrialTimeout(f"no insertion within {cfg.timeout_s:.0f} s")
 
     wc.add_observer(watchdog, 0.5)
-    if video is not None:
-        from tightfit.experiments.render import attach_video
-
-        writer = attach_video(wc, video)
     try:
         trk = tracker_factory(wc) if tracker_factory else make_tracker(tracker, wc)
     except InitialPoseFailed as err:
@@ -113,6 +109,11 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         return TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=False, reason=f"init_failed: {err}",
                            planning_s=0.0, total_s=0.0, wall_s=round(time.perf_counter() - t_wall, 2),
                            hand_actions=0, depth_mm=0.0, tilt_deg=0.0, phases=[])
+    writer = None
+    if video is not None:
+        from tightfit.experiments.render import attach_video
+
+        writer = attach_video(wc, video, tracker=trk)
     peg = PegModel(profile=wc.config.peg_profile, height_m=PEG_HEIGHT_M, hole_depth_m=HOLE_DEPTH_M,
                    hole_clearance_m=clearance_m, peg_name=wc.peg_name, hole_name=wc.hole_name)
     planning_s, actions, phases = 0.0, 0, []
@@ -145,7 +146,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     in_hand = any(c[1].startswith("hand/") for c in gt.contacts_of(wc.peg_name))
     if not success and not in_hand and depth_m < 0.005 and reason in ("spiral_timeout", "not_seated", "timeout"):
         reason = "drop"
-    if video is not None:
+    if writer is not None:
         writer.close()
     result = TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=success,
                          reason="success" if success else reason, planning_s=round(planning_s, 4),

@@ -113,6 +113,11 @@ class Tracker(ABC):
     def get_poses(self) -> dict[str, ObjectPose]:
         """World-frame poses of every tracked object for the newest frame."""
         self.update()
+        return self.current_poses()
+
+    def current_poses(self) -> dict[str, ObjectPose]:
+        """The poses as they stand, without processing a new frame (for videos and logs: looking
+        must not change what the tracker does)."""
         out = {}
         for name, s in self._state.items():
             out[name] = ObjectPose(name=name, T_world_obj=self.T_world_cam @ s.T_cam_obj,
