@@ -78,12 +78,6 @@ def _down_with_x(x_world: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.column_stack([x, y, z])
 
 
-def flange_offset_for_grasp(width_m: float) -> float:
-    """Height of the flange above the fingertip contacts for a grasp of this width (palm down)."""
-    tips = [openhand.fingertip_at_contact(width_m, i) for i in range(openhand.N_FINGERS)]
-    return float(np.mean([t[2] for t in tips])) + openhand.PALM_THICKNESS_M
-
-
 def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegModel,
            config: InsertionConfig, policy: HandPolicy | None = None) -> InsertionOutcome:
     """Grasp the peg where the tracker sees it, tilt it, bring its edge into the hole, rotate it
@@ -115,7 +109,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     pi1_world = T_peg0[:3, :2] @ frame.pi_1
     R_grasp = _down_with_x(pi1_world)
     top = T_peg0[:3, 3] + T_peg0[:3, 2] * peg.height_m
-    p_grasp = top + np.array([0.0, 0.0, flange_offset_for_grasp(d_o) - config.grasp_below_top_m])
+    p_grasp = top + np.array([0.0, 0.0, openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m])
     hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
     cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
     cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
@@ -134,7 +128,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         if lifted and attempt >= config.regrasps:
             break
         T_cmd = cart.T_cmd()
-        expected = T_cmd[:3, 3] - np.array([0.0, 0.0, flange_offset_for_grasp(d_o) - config.grasp_below_top_m
+        expected = T_cmd[:3, 3] - np.array([0.0, 0.0, openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m
                                              + peg.height_m])
         # Held: the tracked offset is the arm's error plus the grasp's. Missed: only xy is
         # known, and a miss above the peg is the likely cause, so go 1 cm lower.

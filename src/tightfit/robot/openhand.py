@@ -254,3 +254,10 @@ def rotation_command(base: ArrayLike, axis: Literal["x", "y"], amount_rad: float
         raise ValueError(f"rotation axis must be 'x' or 'y', got {axis!r}") from None
     a = np.asarray(base, dtype=float) + float(amount_rad) * pattern
     return np.clip(a, *ACTUATOR_RANGE_RAD)
+
+
+def flange_height_above_contacts(width_m: float) -> float:
+    """How far the flange sits above the fingertip contacts in a palm-down grasp of this width
+    (where each free finger first touches, see contact_command): a grasp planner's offset."""
+    tips = [fingertip_at_contact(width_m, i) for i in range(N_FINGERS)]
+    return float(np.mean([t[2] for t in tips])) + PALM_THICKNESS_M

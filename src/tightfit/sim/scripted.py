@@ -17,14 +17,6 @@ from tightfit.sim.workcell import Workcell, flange_down
 GRASP_BELOW_TOP_M = 0.022  # fingertip contacts this far below the peg's top face
 
 
-def flange_offset_for_grasp(width_m: float) -> float:
-    """Height of the flange above the fingertip contacts for a grasp of this width (palm down)."""
-    a = openhand.grasp_command(width_m)
-    tips = [openhand.fingertip_position(i, *openhand.free_finger_angles(a[i] - openhand.GRASP_SQUEEZE_RAD))
-            for i in range(openhand.N_FINGERS)]
-    return float(np.mean([t[2] for t in tips])) + openhand.PALM_THICKNESS_M
-
-
 class ScriptedMover:
     """Cartesian moves planned on the arm's nominal model (with an optional learned offset)."""
 
@@ -79,7 +71,7 @@ def grasp_pose(wc: Workcell) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     yaw = min((yaw, yaw + np.pi), key=lambda y: abs(np.angle(np.exp(1j * (y - yaw_now)))))
     R = flange_down(yaw)
     top_z = T_peg[2, 3] + PEG_HEIGHT_M
-    z = top_z - GRASP_BELOW_TOP_M + flange_offset_for_grasp(width)
+    z = top_z - GRASP_BELOW_TOP_M + openhand.flange_height_above_contacts(width)
     return np.array([T_peg[0, 3], T_peg[1, 3], z]), R
 
 
