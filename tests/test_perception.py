@@ -69,6 +69,21 @@ def test_delta_round_trip_and_inverse():
     dt, dw = delta_between(T0, T1)
     assert np.allclose(apply_delta(T0, dt, dw), T1, atol=1e-9)
     assert np.allclose(inv(T0) @ T0, np.eye(4), atol=1e-12)
+    c = np.array([0.0, 0.0, 0.035])
+    dt_c, dw_c = delta_between(T0, T1, c)
+    assert np.allclose(apply_delta(T0, dt_c, dw_c, c), T1, atol=1e-9)
+    assert np.allclose(dw_c, dw)
+
+
+def test_rotation_about_centre_leaves_the_centre_in_place():
+    T0 = make_T(np.eye(3), np.array([0.1, 0.0, 0.6]))
+    c = np.array([0.0, 0.0, 0.035])
+    T1 = apply_delta(T0, np.zeros(3), np.radians([10.0, 0.0, 0.0]), c)
+    assert np.allclose(T1[:3, :3] @ c + T1[:3, 3], T0[:3, :3] @ c + T0[:3, 3], atol=1e-12)
+    # about the origin instead, the centre moves by 2 * 35 mm * sin(5 deg) = 6.1 mm
+    T2 = apply_delta(T0, np.zeros(3), np.radians([10.0, 0.0, 0.0]))
+    moved = np.linalg.norm((T2[:3, :3] @ c + T2[:3, 3]) - (T0[:3, :3] @ c + T0[:3, 3]))
+    assert moved == pytest.approx(2 * 0.035 * np.sin(np.radians(5.0)), rel=1e-9)
 
 
 def test_pose_error_respects_symmetry(pear_models):

@@ -101,6 +101,8 @@ class FakeWorld:
         self.T_world_hole = np.eye(4)
         self.T_world_hole[:3, 3] = [0.56, 0.01, 0.01]
         self.lost = False
+        self.peg_noise_m = 0.0  # the tracker's error on the peg's xy position (uniform, +-)
+        self._rng = np.random.default_rng(0)
 
     def T_world_peg(self):
         T_f = self.arm.T_world_flange()
@@ -112,7 +114,9 @@ class FakeWorld:
 
     def get_poses(self):
         t = self.clock.now()
-        return {"peg": ObjectPose("peg", self.T_world_peg(), 1.0, self.lost, t),
+        T_peg = self.T_world_peg()
+        T_peg[:2, 3] += self._rng.uniform(-self.peg_noise_m, self.peg_noise_m, 2)
+        return {"peg": ObjectPose("peg", T_peg, 1.0, self.lost, t),
                 "hole": ObjectPose("hole", self.T_world_hole, 1.0, False, t)}
 
 
@@ -151,6 +155,34 @@ def test_spiral_stops_when_seated_and_times_out_otherwise() -> None:
     world.T_world_hole[:3, 3] -= [0, 0, 0.5]  # far below: never seated
     assert not spiral_insertion(ctx, 0.001, timeout_s=2, amplitude_rad=0.02, period_s=2, descend_m_s=0.004)
     assert world.clock.now() >= 2.0
+
+
+@pytest.mark.parametrize("max_hover_s", [np.inf, 1.0])
+def test_spiral_hovers_over_a_noisy_reading_only_for_max_hover_s(max_hover_s) -> None:
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+    world.peg_noise_m = 0.001  # the tracker cannot resolve the 0.1 mm the hover waits for
+    ctx = _ctx(world)
+    seated = spiral_insertion(ctx, 0.001, timeout_s=15, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                              hover_xy_m=0.0001, max_hover_s=max_hover_s)
+    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    if np.isinf(max_hover_s):
+        assert not seated and depth > 0.025  # it never pushed into the hole
+    else:
+        assert seated and depth < 0.001
+
+
+def test_spiral_backs_a_tilted_peg_out_of_the_hole() -> None:
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.020]  # 5 mm in
+    ctx = _ctx(world)
+    z0 = world.T_world_peg()[2, 3]
+    R_tilted = tilt_about(np.array([1.0, 0.0]), np.radians(8.0))
+    world.hand.R_palm_peg = lambda: R_tilted  # wedged: the hand cannot straighten it here
+    assert not spiral_insertion(ctx, 0.001, timeout_s=3, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                                backout_tilt_rad=np.radians(4.0))
+    assert world.T_world_peg()[2, 3] - world.T_world_hole[2, 3] > 0.025  # lifted back to the rim
+    assert world.T_world_peg()[2, 3] > z0
 
 
 def test_lost_tracker_ends_the_loop_with_a_reason() -> None:

@@ -141,13 +141,14 @@ def tracker_train(
     steps: int = typer.Option(100000, help="at most this many optimiser steps"),
     batch: int = typer.Option(64),
     seed: int = typer.Option(0),
+    threads: int = typer.Option(2, help="torch threads (1 leaves a core of a 2-core machine free)"),
     export: Optional[pathlib.Path] = typer.Option(None, help="also write weights + manifest here"),
 ) -> None:
     """Train the two-stream network on the shards; resumes from out/checkpoint.pt."""
     from tightfit.perception.train import TrainConfig, train
 
     summary = train(TrainConfig(data_dir=str(data), out_dir=str(out), max_minutes=minutes, max_steps=steps,
-                                batch_size=batch, seed=seed), export_dir=export)
+                                batch_size=batch, seed=seed, threads=threads), export_dir=export)
     typer.echo(json.dumps(summary, indent=2))
 
 

@@ -29,7 +29,7 @@ HAND_SPHERE_RADIUS_M = 0.09  # palm and fingers around the flange axis
 HAND_REACH_M = 0.14  # flange to fingertips along the flange z axis
 TABLE_MARGIN_M = 0.01
 DEFAULT_PLAN_TIME_S = 0.5
-SIMPLIFY_TIME_S = 0.05  # shortcutting beyond this buys little and costs Python collision checks
+SIMPLIFY_STEPS = 40  # shortcut attempts: more buys little and costs Python collision checks
 INTERPOLATED_STATES = 40
 
 
@@ -130,8 +130,10 @@ class JointPlanner:
         if not solved or not ss.haveExactSolutionPath():
             self.last_planning_time_s = time.perf_counter() - t0
             raise PlanningError(f"RRTConnect found no path in {time_limit_s:.2f} s")
-        ss.simplifySolution(SIMPLIFY_TIME_S)
+        # Shortcut by a fixed number of attempts, not a time budget: a time-bounded simplifier
+        # returns a different path under load, and the trial would no longer repeat its seed.
         path = ss.getSolutionPath()
+        ss.getPathSimplifier().reduceVertices(path, SIMPLIFY_STEPS)
         path.interpolate(INTERPOLATED_STATES)
         out = np.array([[path.getState(k)[i] for i in range(DOF)] for k in range(path.getStateCount())])
         self.last_planning_time_s = time.perf_counter() - t0

@@ -126,7 +126,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      period_s: float, descend_m_s: float, action_s: float = 0.2,
                      centring_gain: float = 0.5, max_centring_step_m: float = 0.001,
                      upright_gain_per_s: float = 2.0, max_preload_m: float = 0.004,
-                     hover_xy_m: float = 0.0001,
+                     hover_xy_m: float = 0.0001, hover_tilt_rad: float = np.radians(1.5),
+                     entered_m: float = 0.0005, backout_tilt_rad: float = np.radians(4.0),
+                     max_hover_s: float = np.inf,
                      yaw_error: Callable[[NDArray, NDArray], float] | None = None,
                      yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5)) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
@@ -141,6 +143,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     t0 = ctx.clock.now()
     commanded_descent = 0.0
     depth0 = None
+    entered, hovered_s = False, 0.0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
@@ -156,11 +159,21 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             raise PegDropped(f"peg seen {depth * 1e3:.0f} mm below the floor level, "
                              f"{np.hypot(*T_hole_peg[:2, 3]) * 1e3:.0f} mm from the hole axis")
         depth0 = depth if depth0 is None else depth0
-        # Push down only when the peg is over the hole; while it is off by more than the
-        # clearance and still on the rim, hover just above so the arm can slide it across.
+        # Push down only when the peg is over the hole and upright; while it is off by more
+        # than the clearance (or tilted) and still on the rim, hover just above so the arm can
+        # slide it across. Once it has entered, the hole holds it centred: keep pushing (an
+        # xy reading near the threshold must not lift a peg that is going in), unless it has
+        # tilted so far that it can only wedge: then back out to the rim and straighten it.
         xy_err = float(np.hypot(*T_hole_peg[:2, 3]))
-        on_rim = depth > ctx.hole_depth_m - 0.002
-        if on_rim and xy_err > hover_xy_m:
+        tilt = float(np.arccos(np.clip(T_peg[:3, 2] @ T_hole[:3, 2], -1.0, 1.0)))
+        entered = entered or depth < ctx.hole_depth_m - entered_m
+        if entered and (tilt > backout_tilt_rad or depth > ctx.hole_depth_m):
+            entered = False  # wedged, or popped back out
+        # A tracker that cannot resolve hover_xy keeps reading "off centre": after max_hover_s
+        # of hovering in all, stop trusting the reading and let the spiral search by touch.
+        hover = not entered and (xy_err > hover_xy_m or tilt > hover_tilt_rad) and hovered_s < max_hover_s
+        if hover or tilt > backout_tilt_rad:
+            hovered_s += action_s
             # Hold the peg's bottom half a millimetre above the rim (a height, not a preload:
             # a preload target would chase the peg upward while it rises with the arm).
             want_down = depth - (ctx.hole_depth_m + 0.0005)

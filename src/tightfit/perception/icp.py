@@ -68,14 +68,33 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
     target.orient_normals_towards_camera_location(np.zeros(3))
     source = to_o3d(obs)
-    loss = o3d.pipelines.registration.TukeyLoss(k=0.005)
-    reg = o3d.pipelines.registration.registration_icp(
-        source, target, ICP_MAX_CORRESPONDENCE_M, np.eye(4),
-        o3d.pipelines.registration.TransformationEstimationPointToPlane(loss),
-        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=ICP_ITERATIONS))
+    reg = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPlane(
+        o3d.pipelines.registration.TukeyLoss(k=0.005)))
+    if reg.fitness < MIN_FITNESS or _step_too_large(np.asarray(reg.transformation)):
+        # Point-to-plane is ill-conditioned where the visible surface is one cylinder side (a
+        # round peg under the palm): it slides along the axis and diverges in a frame.
+        # Point-to-point has no gradient there instead, so it stays put; keep it as the fallback.
+        reg = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint())
     # reg maps observed points onto the model at T_prev: the object moved by its inverse.
     T_new = inv(np.asarray(reg.transformation)) @ T_prev
     _, d_new, _ = renderer.render(m.name, T_new, K, win)
     _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_new.shape[0])
     agree, _ = depth_agreement(d_new, d_obs, tol_m)
     return T_new, float(reg.fitness), float(agree)
+
+
+MAX_ICP_STEP_M = 0.015  # choice: more than any tracked object moves in one frame (1/30 s)
+MAX_ICP_STEP_RAD = float(np.radians(10.0))
+
+
+def _register(source, target, estimation):
+    import open3d as o3d
+
+    return o3d.pipelines.registration.registration_icp(
+        source, target, ICP_MAX_CORRESPONDENCE_M, np.eye(4), estimation,
+        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=ICP_ITERATIONS))
+
+
+def _step_too_large(T: NDArray) -> bool:
+    angle = np.arccos(np.clip((np.trace(T[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+    return bool(np.linalg.norm(T[:3, 3]) > MAX_ICP_STEP_M or angle > MAX_ICP_STEP_RAD)

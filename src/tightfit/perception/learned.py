@@ -85,7 +85,7 @@ class LearnedTracker(Tracker):
                 pt, pr = self.net(to_input(np.stack(rgbs), np.stack(deps)), obs)
             pt, pr = pt.numpy() * MAX_TRANS_M, pr.numpy() * MAX_ROT_RAD
             for k, it in enumerate(items):
-                it[1] = apply_delta(it[1], pt[k], pr[k])
+                it[1] = apply_delta(it[1], pt[k], pr[k], self.models[it[0]].centre)
         for it in items:
             name, T, win, _, _, o_d = it
             _, d_new, _ = self.renderer.render(name, T, K, win)
@@ -100,7 +100,7 @@ class LearnedTracker(Tracker):
                 agree_net, _ = depth_agreement(d_check, o_check, POLISH_TOL_M)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
-                dt_icp, dw_icp = delta_between(T_cam_prev[name], T_icp)
+                dt_icp, dw_icp = delta_between(T_cam_prev[name], T_icp, self.models[name].centre)
                 small = np.linalg.norm(dt_icp) < POLISH_MAX_STEP_M and np.linalg.norm(dw_icp) < POLISH_MAX_STEP_RAD
                 if small and agree_icp > agree_net:
                     T = T_icp

@@ -29,22 +29,27 @@ def inv(T: NDArray) -> NDArray[np.float64]:
     return make_T(R.T, -R.T @ t)
 
 
-def apply_delta(T_cam_obj: NDArray, dt_cam: NDArray, dw_cam: NDArray) -> NDArray[np.float64]:
+def apply_delta(T_cam_obj: NDArray, dt_cam: NDArray, dw_cam: NDArray,
+                centre: NDArray | None = None) -> NDArray[np.float64]:
     """The tracker's update T(t) = exp(delta-xi) T(t-1) in se(3)-TrackNet's decoupled form.
 
-    The rotation dw (axis-angle, camera axes) turns the object about its own origin and the
-    translation dt (camera axes) moves that origin, so the two outputs do not interact.
+    The rotation dw (axis-angle, camera axes) turns the object about its own point `centre`
+    (object frame; default its origin) and the translation dt (camera axes) moves that point.
+    Rotating about the model's centre keeps the two outputs apart: about a far origin (a peg's
+    base) a small turn also moves the visible object, which the network would have to untangle.
     """
-    T = np.array(T_cam_obj, dtype=float)
-    out = np.eye(4)
-    out[:3, :3] = so3_exp(dw_cam) @ T[:3, :3]
-    out[:3, 3] = T[:3, 3] + np.asarray(dt_cam, dtype=float)
-    return out
+    T = np.asarray(T_cam_obj, dtype=float)
+    c = np.zeros(3) if centre is None else np.asarray(centre, dtype=float)
+    R = so3_exp(dw_cam) @ T[:3, :3]
+    p = T[:3, :3] @ c + T[:3, 3] + np.asarray(dt_cam, dtype=float)
+    return make_T(R, p - R @ c)
 
 
-def delta_between(T_cam_prior: NDArray, T_cam_obj: NDArray) -> tuple[NDArray, NDArray]:
-    """(dt, dw) such that apply_delta(T_cam_prior, dt, dw) == T_cam_obj."""
-    dt = T_cam_obj[:3, 3] - T_cam_prior[:3, 3]
+def delta_between(T_cam_prior: NDArray, T_cam_obj: NDArray,
+                  centre: NDArray | None = None) -> tuple[NDArray, NDArray]:
+    """(dt, dw) such that apply_delta(T_cam_prior, dt, dw, centre) == T_cam_obj."""
+    c = np.zeros(3) if centre is None else np.asarray(centre, dtype=float)
+    dt = (T_cam_obj[:3, :3] @ c + T_cam_obj[:3, 3]) - (T_cam_prior[:3, :3] @ c + T_cam_prior[:3, 3])
     dw = so3_log(T_cam_obj[:3, :3] @ T_cam_prior[:3, :3].T)
     return dt, dw
 

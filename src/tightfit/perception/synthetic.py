@@ -3,11 +3,13 @@
 Each scene is a MuJoCo world of its own (never the workcell): a table and walls with textures
 drawn from a random pool, three lights of random position, intensity and colour, the target
 objects and primitive distractors dropped under a random gravity direction and settled; some
-targets are then lifted into the air (as if held) among the distractors. A random camera looks
+targets are then lifted into the air (as if held) among the distractors, and finger-like
+capsules may press on a target from the camera's side (the hand's occlusion). A random camera looks
 at a target; the prior pose is the true one moved by a Gaussian relative motion, the crop
 window comes from the prior (as at run time), the observed crop from the scene render and the
 prior crop from the PriorRenderer. Render settings differ from the workcell camera on purpose
-(480x360, random field of view, 4x multisampling, other lights): the sim-to-real gap.
+(480x360, random field of view, 4x multisampling, other lights): the sim-to-real gap. The
+relative motion (dt, dw) is about the model's centre (se3.apply_delta with centre).
 
 Shards of `shard_size` pairs are written as .npz files; a shard that exists is skipped, so an
 interrupted run resumes where it stopped.
@@ -28,7 +30,7 @@ import numpy as np  # noqa: E402
 from tightfit.perception.models import ObjectModel  # noqa: E402
 from tightfit.perception.render import (CROP_PX, ZFAR_M, ZNEAR_M, PriorRenderer, _metric_depth,  # noqa: E402
                                         add_model_to_spec, crop_observed, crop_window_for)
-from tightfit.perception.se3 import delta_between, so3_exp  # noqa: E402
+from tightfit.perception.se3 import apply_delta, delta_between  # noqa: E402
 from tightfit.robot.interfaces import CameraIntrinsics  # noqa: E402
 
 _R_MJ_CV = np.diag([1.0, -1.0, -1.0])
@@ -50,13 +52,16 @@ class SyntheticConfig:
     views_per_scene: int = 3
     priors_per_view: int = 2
     # Gaussian relative motion of the prior: a mix of small (tracking) and large (recovery) steps.
-    sigma_trans_m: tuple[float, ...] = (0.002, 0.005, 0.010)
-    sigma_rot_deg: tuple[float, ...] = (2.0, 5.0, 8.0)
+    sigma_trans_m: tuple[float, ...] = (0.001, 0.003, 0.006, 0.010)
+    sigma_rot_deg: tuple[float, ...] = (1.0, 3.0, 5.0, 8.0)
     max_trans_m: float = 0.02
     max_rot_deg: float = 15.0
     min_visible_fraction: float = 0.3
     settle_s: float = 0.5
     n_materials: int = 24
+    n_occluders: int = 3  # finger-like capsules
+    occluder_probability: float = 0.5  # per capsule and view: pressed on a target
+    rotation_about: str = "centre"  # the labels' rotation point (recorded for the manifest)
 
 
 class SceneGenerator:
@@ -115,6 +120,10 @@ class SceneGenerator:
             body.add_freejoint()
             body.add_geom(name=f"dg{k}", type=kinds[k % len(kinds)], size=rng.uniform(0.01, 0.04, 3).tolist(),
                           rgba=[0.5, 0.5, 0.5, 1], density=500)
+        for k in range(cfg.n_occluders):
+            body = wb.add_body(name=f"occ{k}", mocap=True, pos=[40.0 + k, 40.0, 0.0])
+            body.add_geom(name=f"og{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.01, 0.02, 0],
+                          rgba=[0.2, 0.2, 0.2, 1], contype=0, conaffinity=0)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.renderer = mujoco.Renderer(self.model, height=cfg.height_px, width=cfg.width_px)
@@ -131,6 +140,8 @@ class SceneGenerator:
         self.target_bid = {mm.name: m.body(f"t_{mm.name}").id for mm in self.models}
         self.dis_qadr = [m.jnt_qposadr[m.body(f"d{k}").jntadr[0]] for k in range(self.n_dis)]
         self.dis_gid = [m.geom(f"dg{k}").id for k in range(self.n_dis)]
+        self.occ_mocap = [int(m.body(f"occ{k}").mocapid[0]) for k in range(cfg.n_occluders)]
+        self.occ_gid = [m.geom(f"og{k}").id for k in range(cfg.n_occluders)]
 
     # --- one scene ----------------------------------------------------------------------
     def _randomise_scene(self) -> list[str]:
@@ -184,6 +195,27 @@ class SceneGenerator:
         mujoco.mj_forward(m, d)
         return names
 
+    def _place_occluders(self, names: list[str], by_name: dict, cam_pos: np.ndarray) -> None:
+        """Finger-like capsules pressed on random targets from the camera's side, or parked."""
+        cfg, rng, m, d = self.config, self.rng, self.model, self.data
+        for k, i in enumerate(self.occ_mocap):
+            if rng.random() >= cfg.occluder_probability:
+                d.mocap_pos[i] = [40.0 + k, 40.0, 0.0]
+                continue
+            mm = by_name[names[int(rng.integers(len(names)))]]
+            bid = self.target_bid[mm.name]
+            c = self.data.xmat[bid].reshape(3, 3) @ mm.centre + self.data.xpos[bid]
+            to_cam = (cam_pos - c) / np.linalg.norm(cam_pos - c)
+            u = rng.normal(size=3)
+            u = u / np.linalg.norm(u) + rng.uniform(0.0, 1.5) * to_cam
+            u /= np.linalg.norm(u)
+            d.mocap_pos[i] = c + u * mm.radius_m * rng.uniform(0.7, 1.1)
+            q = rng.normal(size=4)
+            d.mocap_quat[i] = q / np.linalg.norm(q)
+            m.geom_size[self.occ_gid[k]][:2] = [rng.uniform(0.006, 0.012), rng.uniform(0.012, 0.03)]
+            m.geom_rgba[self.occ_gid[k]] = list(rng.random(3)) + [1.0]
+        mujoco.mj_kinematics(m, d)
+
     def _set_camera(self, lookat: np.ndarray) -> tuple[CameraIntrinsics, np.ndarray]:
         cfg, rng, m = self.config, self.rng, self.model
         dist = rng.uniform(*cfg.camera_distance_m)
@@ -229,6 +261,7 @@ class SceneGenerator:
             for _ in range(cfg.views_per_scene):
                 name0 = names[int(rng.integers(len(names)))]
                 K, T_world_cam = self._set_camera(self.data.xpos[self.target_bid[name0]].copy())
+                self._place_occluders(names, by_name, T_world_cam[:3, 3])
                 rgb, depth = self._render()
                 T_cam_world = np.linalg.inv(T_world_cam)
                 for name in names:
@@ -260,9 +293,7 @@ class SceneGenerator:
                         ang = np.linalg.norm(dw)
                         if ang > np.radians(cfg.max_rot_deg):
                             dw *= np.radians(cfg.max_rot_deg) / ang
-                        T_prior = np.eye(4)
-                        T_prior[:3, :3] = so3_exp(dw) @ T_cam_obj[:3, :3]
-                        T_prior[:3, 3] = T_cam_obj[:3, 3] + dt
+                        T_prior = apply_delta(T_cam_obj, dt, dw, mm.centre)
                         try:
                             win_p = crop_window_for(T_prior, mm, K)
                         except ValueError:
@@ -270,12 +301,13 @@ class SceneGenerator:
                         p_rgb, p_d, _ = self.prior.render(name, T_prior, K, win_p)
                         o_rgb, o_d = crop_observed(rgb, depth, win_p)
                         z0 = float((T_prior[:3, :3] @ mm.centre + T_prior[:3, 3])[2])
-                        ddt, ddw = delta_between(T_prior, T_cam_obj)
+                        ddt, ddw = delta_between(T_prior, T_cam_obj, mm.centre)
                         yield {
                             "obs_rgb": o_rgb, "obs_depth": _rel(o_d, z0),
                             "prior_rgb": p_rgb, "prior_depth": _rel(p_d, z0),
                             "dt": ddt.astype(np.float32), "dw": ddw.astype(np.float32),
                             "z0": np.float32(z0), "obj": np.int16(index[name]),
+                            "centre": mm.centre.astype(np.float32),
                             "T_prior": T_prior.astype(np.float32),
                             "K": np.array([K.fx, K.fy, K.cx, K.cy, K.width, K.height], np.float32),
                             "win": np.array([win_p.u, win_p.v, win_p.side_px], np.float32),
@@ -290,7 +322,8 @@ def _rel(depth: np.ndarray, z0: float) -> np.ndarray:
 
 
 def write_shard(gen: SceneGenerator, path: pathlib.Path, n: int) -> None:
-    keys = ("obs_rgb", "obs_depth", "prior_rgb", "prior_depth", "dt", "dw", "z0", "obj", "T_prior", "K", "win")
+    keys = ("obs_rgb", "obs_depth", "prior_rgb", "prior_depth", "dt", "dw", "z0", "obj", "centre", "T_prior", "K",
+            "win")
     buf = {k: [] for k in keys}
     it = gen.samples()
     for _ in range(n):

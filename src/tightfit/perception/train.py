@@ -46,8 +46,24 @@ def load_shards(data_dir: str | pathlib.Path) -> list[pathlib.Path]:
 
 
 def _load(paths: list[pathlib.Path]) -> dict[str, np.ndarray]:
-    parts = [dict(np.load(p)) for p in paths]
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    """All shards in one set of arrays, filled in place (no second copy of 100k+ pairs)."""
+    sizes = []
+    for p in paths:
+        with np.load(p) as z:
+            sizes.append(len(z["dt"]))
+            if not sizes[1:]:
+                spec = {k: (z[k].shape[1:], z[k].dtype) for k in z.files}
+    if "centre" not in spec:
+        raise ValueError(f"{paths[0].parent} holds shards of the old format (rotation about the origin): "
+                         f"regenerate them with `tightfit tracker generate`")
+    out = {k: np.empty((sum(sizes), *shape), dtype) for k, (shape, dtype) in spec.items()}
+    at = 0
+    for p, n in zip(paths, sizes):
+        with np.load(p) as z:
+            for k in out:
+                out[k][at:at + n] = z[k]
+        at += n
+    return out
 
 
 def augment_observed(x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
@@ -227,7 +243,8 @@ def evaluate_pairs(weights: str | pathlib.Path, data_dir: str | pathlib.Path, mo
     t_net = 0.0
     for i in range(n):
         T_prior = data["T_prior"][i].astype(float)
-        T_true = apply_delta(T_prior, data["dt"][i], data["dw"][i])
+        c = data["centre"][i].astype(float)
+        T_true = apply_delta(T_prior, data["dt"][i], data["dw"][i], c)
         fx, fy, cx, cy, w, h = data["K"][i]
         K = CameraIntrinsics(int(w), int(h), float(fx), float(fy), float(cx), float(cy))
         win = CropWindow(*map(float, data["win"][i]))
@@ -235,7 +252,7 @@ def evaluate_pairs(weights: str | pathlib.Path, data_dir: str | pathlib.Path, mo
         obs = to_input(data["obs_rgb"][i:i + 1], data["obs_depth"][i:i + 1])
         T = T_prior
         for k in range(iterations + 1):
-            dt, dw = delta_between(T, T_true)
+            dt, dw = delta_between(T, T_true, c)
             errs[k][0].append(np.linalg.norm(dt) * 1e3)
             errs[k][1].append(np.degrees(np.linalg.norm(dw)))
             if k == iterations:
@@ -249,7 +266,7 @@ def evaluate_pairs(weights: str | pathlib.Path, data_dir: str | pathlib.Path, mo
             with torch.inference_mode():
                 pt, pr = net(prior, obs)
             t_net += time.perf_counter() - t0
-            T = apply_delta(T, pt[0].numpy() * MAX_TRANS_M, pr[0].numpy() * MAX_ROT_RAD)
+            T = apply_delta(T, pt[0].numpy() * MAX_TRANS_M, pr[0].numpy() * MAX_ROT_RAD, c)
     out = {"pairs": n}
     for k, (et, er) in errs.items():
         out[f"after_{k}_steps"] = {"trans_median_mm": float(np.median(et)), "trans_mean_mm": float(np.mean(et)),

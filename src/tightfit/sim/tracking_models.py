@@ -102,7 +102,7 @@ def hexagon_profile(across_flats_m: float = 0.04) -> Profile:
     return Profile.from_outline("hexagon", np.column_stack([r * np.cos(th), r * np.sin(th)]))
 
 
-def training_models(n_random: int = 4, seed: int = 0) -> list[ObjectModel]:
+def training_models(n_random: int = 8, seed: int = 0) -> list[ObjectModel]:
     """The objects the default network is trained on: the five pegs, their holes and a few
     random convex prisms (for generalisation to outlines it never saw)."""
     models = [m for p in TRAINING_PEGS for m in workcell_models(p)]

@@ -27,6 +27,7 @@ class InsertionConfig:
     grasp_below_top_m: float = 0.022  # commanded fingertip height below the peg's top face
     lift_m: float = 0.10
     grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
+    tilt_toward_lean: bool = False  # tilt by beta0 to the side (+-pi_1) the grasped peg leans to
     regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
     rotation_tol_rad: float = np.radians(1.5)
     max_rotation_actions: int = 120
@@ -35,6 +36,11 @@ class InsertionConfig:
     spiral_descend_m_s: float = 0.004
     spiral_timeout_s: float = 60.0
     spiral_yaw_servo: bool = False  # keep matching the hole's yaw with the arm during the spiral
+    spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
+    spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
+    spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
+    spiral_centring_gain: float = 0.2  # fraction of the tracked xy error the arm removes per action (0.5: oscillates)
+    spiral_upright_gain_per_s: float = 1.0  # hand rate per rad of tracked tilt while spiralling
     seated_tol_m: float = 0.001
     timeout_s: float = 300.0
 
