@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
 APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libosmesa6 libusb-1.0-0
 
-.PHONY: setup demo test test-slow bench clean
+.PHONY: setup demo demo-workcell test test-slow bench clean
 
 $(VENV)/.installed: pyproject.toml
 	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
@@ -20,8 +20,17 @@ $(VENV)/.installed: pyproject.toml
 
 setup: $(VENV)/.installed
 
+# The main job: one full insertion trial (Algorithm 1) of the large circle, video and JSON in out/.
+DEMO_TRACKER ?= learned
+DEMO_SEED ?= 1
 demo: setup
-	$(VENV)/bin/tightfit demo
+	mkdir -p out
+	$(VENV)/bin/tightfit run --object large_circle --seed $(DEMO_SEED) --tracker $(DEMO_TRACKER) \
+	  --video out/demo.mp4 --json | tee out/demo.json
+
+# The workcell alone: grasp, lift and in-hand rotation with a scripted arm (no controller).
+demo-workcell: setup
+	$(VENV)/bin/tightfit demo --out out/workcell_demo.mp4
 
 test: setup
 	$(PY) -m pytest -q

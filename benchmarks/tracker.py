@@ -37,9 +37,12 @@ def main() -> None:
     ap.add_argument("--no-unseen", action="store_true")
     ap.add_argument("--iterations", type=int, default=2)
     args = ap.parse_args()
-    trackers = {"learned": LearnedTracker, "learned_icp_polish": LearnedTracker, "icp": ICPTracker}
+    trackers = {"learned": LearnedTracker, "learned_icp_polish": LearnedTracker,
+                "learned_translation_icp": LearnedTracker, "icp": ICPTracker}
     kwargs = {"learned": {"iterations": args.iterations},
-              "learned_icp_polish": {"iterations": args.iterations, "icp_polish": True}}
+              "learned_icp_polish": {"iterations": args.iterations, "icp_polish": True},
+              "learned_translation_icp": {"iterations": args.iterations, "icp_polish": True,
+                                          "network_rotation": False}}
     result = {"sequences": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
     seconds = {t: 0.0 for t in trackers}
     frames = {t: 0 for t in trackers}
@@ -78,12 +81,14 @@ def main() -> None:
         "auc": "ADD and ADD-S AUC over thresholds 0-10 cm, percent",
         "lost": "1 if the tracker declared the object lost in the sequence (lost_frames: how many frames)",
         "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
-                "the two trackers run one after the other in one process on the 2-core machine",
+                "the trackers run one after the other in one process on the 2-core machine",
         "start": "both trackers start from the initial pose estimate at t=0 (object on the table)",
         "trackers": {"learned": "network only (default LearnedTracker)",
                      "learned_icp_polish": "network + gated point-to-plane ICP polish (kept only if the depth "
                                            "agrees better at 2 mm and the pose moved under 8 mm / 6 deg since the previous frame)",
-                     "icp": "depth-only point-to-plane ICP baseline"},
+                     "learned_translation_icp": "the network's translation only, then the same gated ICP polish "
+                                                "(rotation from ICP)",
+                     "icp": "depth-only point-to-plane ICP baseline (point-to-point fallback when it diverges)"},
         "weights_manifest": json.loads(manifest.read_text()) if manifest.exists() else None,
     }
     result["wall_seconds"] = round(time.time() - t_all, 1)

@@ -99,7 +99,7 @@ def run(
                   "depth_mm", "tilt_deg"):
             typer.echo(f"{k:>13}: {d[k]}")
     if video is not None:
-        typer.echo(f"wrote {video}")
+        typer.echo(f"wrote {video}", err=True)  # stderr: --json output stays one JSON document
 
 
 @app.command()

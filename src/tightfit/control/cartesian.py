@@ -63,6 +63,24 @@ class CartesianArm:
                     pass
             raise first
 
+    def _valid_goal(self, T: NDArray[np.float64]) -> NDArray[np.float64]:
+        """An IK solution the planner accepts: the one nearest the current configuration, else
+        another from seeded restarts (the 7-DoF arm has many; the nearest may touch a limit
+        or the scene)."""
+        q = self._ik_robust(T, self.q_cmd)
+        if self.planner.is_valid(q):
+            return q
+        rng = np.random.default_rng(1)
+        tol = dict(position_tol_m=IK_POSITION_TOL_M, orientation_tol_rad=IK_ORIENTATION_TOL_RAD)
+        for _ in range(2 * IK_RESTARTS):
+            try:
+                q_alt = self.kin.ik(T, q_init=self.q_cmd + rng.normal(0.0, 0.5, len(q)), **tol)
+            except IKError:
+                continue
+            if self.planner.is_valid(q_alt):
+                return q_alt
+        return q  # the planner says why it cannot use it
+
     def move_to(self, T_goal: NDArray[np.float64], duration_s: float | None = None, settle_s: float = 0.2,
                 block: bool = True) -> None:
         """Straight-line (Cartesian) move of the commanded flange; raises IKError if unreachable."""
@@ -83,7 +101,7 @@ class CartesianArm:
 
     def plan_to(self, T_goal: NDArray[np.float64], time_limit_s: float = 0.5) -> float:
         """Collision-free joint-space move planned with RRTConnect; returns the planning time."""
-        path = self.planner.plan(self.q_cmd, self._ik_robust(T_goal, self.q_cmd), time_limit_s)
+        path = self.planner.plan(self.q_cmd, self._valid_goal(T_goal), time_limit_s)
         self.planning_time_s += self.planner.last_planning_time_s
         span = float(np.max(np.abs(path[-1] - path[0])))
         self.arm.execute(path, duration_s=max(0.5, span / JOINT_SPEED_RAD_S), settle_s=0.3)

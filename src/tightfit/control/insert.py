@@ -209,7 +209,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     seated = spiral_insertion(ctx, config.seated_tol_m, config.spiral_timeout_s, config.spiral_amplitude_rad,
                               config.spiral_period_s, config.spiral_descend_m_s,
                               hover_xy_m=config.spiral_hover_xy_m, max_hover_s=config.spiral_max_hover_s,
-                              backout_tilt_rad=config.spiral_backout_tilt_rad,
+                              backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
                               centring_gain=config.spiral_centring_gain,
                               upright_gain_per_s=config.spiral_upright_gain_per_s,
                               yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))

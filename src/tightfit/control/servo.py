@@ -124,11 +124,11 @@ def translation_servo(ctx: ServoContext, target_in_hole: NDArray[np.float64], de
 
 def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, amplitude_rad: float,
                      period_s: float, descend_m_s: float, action_s: float = 0.2,
-                     centring_gain: float = 0.5, max_centring_step_m: float = 0.001,
-                     upright_gain_per_s: float = 2.0, max_preload_m: float = 0.004,
+                     centring_gain: float = 0.2, max_centring_step_m: float = 0.001,
+                     upright_gain_per_s: float = 1.0, max_preload_m: float = 0.004,
                      hover_xy_m: float = 0.0001, hover_tilt_rad: float = np.radians(1.5),
                      entered_m: float = 0.0005, backout_tilt_rad: float = np.radians(4.0),
-                     max_hover_s: float = np.inf,
+                     max_hover_s: float = np.inf, stall_s: float = 6.0,
                      yaw_error: Callable[[NDArray, NDArray], float] | None = None,
                      yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5)) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
@@ -138,12 +138,15 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     The arm only goes down while the peg follows: the commanded descent may run at most
     max_preload ahead of the tracked one (through the arm's compliance that is a bounded push,
     instead of an ever-growing one that would pop the peg out of the fingers).
+    On the rim it pushes only once the peg reads centred and upright (else it hovers, at most
+    max_hover_s in all); a peg that has entered but tilts past backout_tilt or stops going in
+    for stall_s is pulled back to the rim, straightened and tried again.
     Ends when the tracker sees the peg within seated_tol of full depth (True) or on timeout.
     """
     t0 = ctx.clock.now()
     commanded_descent = 0.0
     depth0 = None
-    entered, hovered_s = False, 0.0
+    entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
@@ -166,13 +169,19 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         # tilted so far that it can only wedge: then back out to the rim and straighten it.
         xy_err = float(np.hypot(*T_hole_peg[:2, 3]))
         tilt = float(np.arccos(np.clip(T_peg[:3, 2] @ T_hole[:3, 2], -1.0, 1.0)))
-        entered = entered or depth < ctx.hole_depth_m - entered_m
-        if entered and (tilt > backout_tilt_rad or depth > ctx.hole_depth_m):
-            entered = False  # wedged, or popped back out
+        now = ctx.clock.now()
+        if not entered and depth < ctx.hole_depth_m - entered_m:
+            entered, best_depth, t_best = True, depth, now
+        if entered and depth < best_depth - 0.0005:
+            best_depth, t_best = depth, now  # still going in
+        if entered and (tilt > backout_tilt_rad or now - t_best > stall_s):
+            backing_out = True  # tilted into a wedge, or jammed: pull out to the rim and retry
+        if depth > ctx.hole_depth_m:
+            entered = backing_out = False  # out (again): straighten and centre before pushing
         # A tracker that cannot resolve hover_xy keeps reading "off centre": after max_hover_s
         # of hovering in all, stop trusting the reading and let the spiral search by touch.
         hover = not entered and (xy_err > hover_xy_m or tilt > hover_tilt_rad) and hovered_s < max_hover_s
-        if hover or tilt > backout_tilt_rad:
+        if hover or backing_out:
             hovered_s += action_s
             # Hold the peg's bottom half a millimetre above the rim (a height, not a preload:
             # a preload target would chase the peg upward while it rises with the arm).

@@ -39,7 +39,7 @@ class LearnedTracker(Tracker):
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
                  weights: str | pathlib.Path | None = None, iterations: int = 2, threads: int = 1,
-                 icp_polish: bool = False) -> None:
+                 icp_polish: bool = False, network_rotation: bool = True) -> None:
         super().__init__(camera, clock, models)
         from tightfit.perception.train import load_network
 
@@ -52,6 +52,9 @@ class LearnedTracker(Tracker):
         self.net = load_network(path)
         self.iterations = iterations
         self.icp_polish = icp_polish
+        # False: keep only the network's translation and leave the rotation to the ICP polish
+        # (for weights whose rotation head has not learned yet: its bias would accumulate).
+        self.network_rotation = network_rotation
         self.polish_kept = 0
         self.renderer = PriorRenderer(models)
         self._icp_renderer = PriorRenderer(models, crop_px=96) if icp_polish else None
@@ -83,7 +86,7 @@ class LearnedTracker(Tracker):
                 deps.append(_rel(p_d, it[3]))
             with torch.inference_mode():
                 pt, pr = self.net(to_input(np.stack(rgbs), np.stack(deps)), obs)
-            pt, pr = pt.numpy() * MAX_TRANS_M, pr.numpy() * MAX_ROT_RAD
+            pt, pr = pt.numpy() * MAX_TRANS_M, pr.numpy() * MAX_ROT_RAD * float(self.network_rotation)
             for k, it in enumerate(items):
                 it[1] = apply_delta(it[1], pt[k], pr[k], self.models[it[0]].centre)
         for it in items:

@@ -35,10 +35,14 @@ class InsertionConfig:
     spiral_period_s: float = 2.0
     spiral_descend_m_s: float = 0.004
     spiral_timeout_s: float = 60.0
-    spiral_yaw_servo: bool = False  # keep matching the hole's yaw with the arm during the spiral
+    # Keep matching the hole's yaw with the arm during the spiral (outlines that fit at any yaw,
+    # circles, are unaffected: their yaw error is 0). Every non-round peg needs it: 1.5 deg of
+    # yaw moves the pear's edge by ~0.5 mm against 0.125 mm of clearance per side.
+    spiral_yaw_servo: bool = True
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
+    spiral_stall_s: float = 6.0  # an entered peg that goes no deeper for this long backs out
     spiral_centring_gain: float = 0.2  # fraction of the tracked xy error the arm removes per action (0.5: oscillates)
     spiral_upright_gain_per_s: float = 1.0  # hand rate per rad of tracked tilt while spiralling
     seated_tol_m: float = 0.001
@@ -49,11 +53,11 @@ TASKS = tuple(PEG_PROFILES)
 
 
 def default_config(task: str = "large_circle") -> InsertionConfig:
-    """The tuned configuration for a task (the same for every peg unless a peg needs otherwise)."""
-    if task in ("triangle", "rectangle"):
-        # Sharp-cornered outlines need the yaw within ~0.3 deg (the paper saw the same): keep
-        # servoing it during the spiral. For rounded outlines it only stirs the peg (pear:
-        # 3/12 with it, 9/12 without, oracle tracker).
-        return InsertionConfig(spiral_yaw_servo=True)
-    # Every other peg, a user-defined outline included, gets the defaults: they are geometry-agnostic.
+    """The tuned configuration for a task. Every peg, a user-defined outline included, gets the
+    same numbers: the controller is geometry-agnostic (d_o, h and beta0 come from the outline
+    and the grasp), except where a peg needs its own numbers."""
+    if task == "rectangle":
+        # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
+        # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
+        return InsertionConfig(grasp_axis="narrow")
     return InsertionConfig()
