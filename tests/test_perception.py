@@ -166,6 +166,26 @@ def test_out_of_view_object_is_lost(pear_models):
     assert tr.get_poses()["pear"].lost
 
 
+def test_tracker_starts_each_frame_from_a_damped_constant_velocity_prediction(pear_models):
+    speed = 0.06  # m/s along camera x: a fast lift, 2 mm a frame
+
+    class Exact(Tracker):
+        starts: list = []
+
+        def _track(self, frame, prev):
+            self.starts.append(prev["pear"][0, 3])
+            return {"pear": (make_T(np.eye(3), [speed * frame.time_s, 0.0, 0.6]), 1.0, True)}
+
+    clock = FakeClock()
+    tr = Exact(FakeCamera(clock, _empty_frames), clock, [pear_models[0]])
+    tr.initialize({"pear": make_T(np.eye(3), [0.0, 0.0, 0.6])})
+    tr.spin(0.5)
+    truth = speed * np.arange(1, len(tr.starts) + 1) / 30.0
+    lag = truth - np.array(tr.starts)
+    assert lag[0] == pytest.approx(0.002, abs=1e-9)  # no motion seen yet: starts where it was
+    assert np.allclose(lag[2:], (1 - tr.motion_prior) * 0.002, atol=1e-9)  # then 70 % of it predicted
+
+
 def test_noise_wrapper_bounds_and_determinism(pear_models):
     from tightfit.perception.noise import NoisyTracker
 

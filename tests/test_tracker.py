@@ -40,8 +40,8 @@ def test_training_models_exclude_the_unseen_hexagon():
 
 
 @needs_weights
-@pytest.mark.xfail(strict=False, reason="the shipped network (28 min of training) is not accurate enough yet: "
-                   "about 5 mm / 5 deg on a static peg started 4 mm / 4 deg off (issue 4 target: 1.5 mm / 1.5 deg)")
+@pytest.mark.xfail(strict=False, reason="the shipped network (44 min of CPU training) has not learned rotation: "
+                   "3.4 mm / 4.1 deg on a static peg started 4 mm / 4 deg off (issue 4 target: 1.5 mm / 1.5 deg)")
 def test_learned_tracker_holds_a_static_peg_and_hole():
     from tightfit.perception.learned import LearnedTracker
     from tightfit.perception.se3 import make_T, pose_error, so3_exp

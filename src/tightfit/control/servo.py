@@ -130,7 +130,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      entered_m: float = 0.0005, backout_tilt_rad: float = np.radians(4.0),
                      max_hover_s: float = np.inf, stall_s: float = 6.0,
                      yaw_error: Callable[[NDArray, NDArray], float] | None = None,
-                     yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5)) -> bool:
+                     yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5),
+                     max_yaw_turn_rad: float = np.radians(10.0)) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -147,6 +148,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     commanded_descent = 0.0
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
+    yaw_turned = 0.0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
@@ -207,6 +209,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
             yaw_step = float(np.clip(-yaw_gain * yaw_error(T_peg, T_hole), -max_yaw_step_rad, max_yaw_step_rad))
+            # A peg that slips in the fingers does not follow the wrist: bound the total turn so
+            # the servo cannot wind the wrist into its joint limit.
+            yaw_step = float(np.clip(yaw_turned + yaw_step, -max_yaw_turn_rad, max_yaw_turn_rad)) - yaw_turned
+            yaw_turned += yaw_step
             c, s_ = np.cos(yaw_step), np.sin(yaw_step)
             T_cmd[:3, :3] = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ T_cmd[:3, :3]
         ctx.arm.move_to(T_cmd, block=False)

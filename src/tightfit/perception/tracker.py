@@ -37,6 +37,7 @@ class _TrackState:
     lost: bool = False
     bad_frames: int = 0
     time_s: float = -1.0
+    velocity_m_s: NDArray[np.float64] | None = None  # camera frame, of the object's origin
 
 
 class Tracker(ABC):
@@ -128,12 +129,17 @@ class Tracker(ABC):
         active = [n for n, s in self._state.items() if not s.lost]
         if not active:
             return
-        results = self._track(frame, {n: self._state[n].T_cam_obj for n in active})
+        results = self._track(frame, {n: self._predict(self._state[n], frame.time_s) for n in active})
         for name, (T_cam_obj, confidence, ok) in results.items():
             s = self._state[name]
+            dt = frame.time_s - s.time_s
             s.time_s = frame.time_s
             s.confidence = confidence
             if ok:
+                if 0.0 < dt < 0.2:  # consecutive good frames: update the motion estimate
+                    s.velocity_m_s = (T_cam_obj[:3, 3] - s.T_cam_obj[:3, 3]) / dt
+                else:
+                    s.velocity_m_s = None
                 s.T_cam_obj = T_cam_obj
                 s.bad_frames = 0
             else:
@@ -143,6 +149,18 @@ class Tracker(ABC):
                     s.lost = True
 
     lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
+    # choice: fraction of the last frame-to-frame translation carried into the next frame's
+    # starting pose (a damped constant-velocity prior): a carried peg moves up to ~2 mm a frame
+    # and a tracker that starts each frame where the object was lags behind a fast lift.
+    motion_prior = 0.7
+
+    def _predict(self, s: _TrackState, time_s: float) -> NDArray[np.float64]:
+        """The starting pose for this frame: the last one, moved on by the damped velocity."""
+        if s.velocity_m_s is None or s.bad_frames or not 0.0 < time_s - s.time_s < 0.2:
+            return s.T_cam_obj
+        T = s.T_cam_obj.copy()
+        T[:3, 3] += self.motion_prior * s.velocity_m_s * (time_s - s.time_s)
+        return T
 
     @abstractmethod
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict[str, tuple[NDArray, float, bool]]:

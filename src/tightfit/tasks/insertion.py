@@ -34,7 +34,7 @@ class InsertionConfig:
     spiral_amplitude_rad: float = 0.01  # tendon pattern amplitude (about 1.5 deg of object roll)
     spiral_period_s: float = 2.0
     spiral_descend_m_s: float = 0.004
-    spiral_timeout_s: float = 60.0
+    spiral_timeout_s: float = 120.0  # with back-outs a jammed peg gets retries (60 s: 3 fewer of 9 failures seated)
     # Keep matching the hole's yaw with the arm during the spiral (outlines that fit at any yaw,
     # circles, are unaffected: their yaw error is 0). Every non-round peg needs it: 1.5 deg of
     # yaw moves the pear's edge by ~0.5 mm against 0.125 mm of clearance per side.
