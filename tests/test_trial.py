@@ -46,6 +46,8 @@ def test_lost_track_ends_the_trial_with_a_reason() -> None:
     r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=_LosesTrack)
     assert not r.success and r.reason.startswith("tracker_lost")
     assert 8.0 < r.total_s < 20.0
+    # What was done before the loss is still reported (the grasp: one phase, its hand actions).
+    assert [name for name, _ in r.phases] == ["grasp"] and r.hand_actions >= 1
 
 
 def test_same_seed_same_trial() -> None:

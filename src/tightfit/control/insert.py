@@ -79,9 +79,13 @@ def _down_with_x(x_world: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegModel,
-           config: InsertionConfig, policy: HandPolicy | None = None) -> InsertionOutcome:
+           config: InsertionConfig, policy: HandPolicy | None = None,
+           log: EventLog | None = None) -> InsertionOutcome:
     """Grasp the peg where the tracker sees it, tilt it, bring its edge into the hole, rotate it
-    upright with the hand and spiral it down until the tracker sees it seated."""
+    upright with the hand and spiral it down until the tracker sees it seated.
+
+    log: where phases and hand actions are counted; pass one to keep them when a failure
+    (lost track, unreachable hole...) ends the trial with an exception."""
     t_wall = time.perf_counter()
     policy = policy or LearnedPolicy()  # the paper's g; PatternPolicy is the hand-written baseline
     axis = narrow_axis(peg.profile) if config.grasp_axis == "narrow" else None
@@ -101,7 +105,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     cart = CartesianArm(arm, planner)
     ctx = ServoContext(arm=cart, hand=hand, clock=clock, tracker=tracker, policy=policy,
                        peg=peg.peg_name, hole=peg.hole_name, T_peg_M=frame.T_peg_M(),
-                       hole_depth_m=peg.hole_depth_m)
+                       hole_depth_m=peg.hole_depth_m, log=log if log is not None else EventLog())
     log = ctx.log
 
     # --- grasp along pi_1 and lift -----------------------------------------------------

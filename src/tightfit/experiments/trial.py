@@ -14,7 +14,7 @@ import numpy as np
 
 from tightfit.control.insert import InsertionAborted, PegModel, insert
 from tightfit.control.planning import PlanningError
-from tightfit.control.servo import PegDropped
+from tightfit.control.servo import EventLog, PegDropped
 from tightfit.control.tracking import TrackerLost
 from tightfit.geometry.profiles import Profile
 from tightfit.robot.wam import IKError
@@ -116,11 +116,11 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         writer = attach_video(wc, video, tracker=trk)
     peg = PegModel(profile=wc.config.peg_profile, height_m=PEG_HEIGHT_M, hole_depth_m=HOLE_DEPTH_M,
                    hole_clearance_m=clearance_m, peg_name=wc.peg_name, hole_name=wc.hole_name)
-    planning_s, actions, phases = 0.0, 0, []
+    planning_s, log = 0.0, EventLog()  # the log keeps what was done when a failure ends the trial
     try:
-        out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg)
+        out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg, log=log)
         reason = out.reason
-        planning_s, actions, phases = out.planning_s, out.log.hand_actions, out.log.phases
+        planning_s = out.planning_s
     except TrialTimeout:
         reason = "timeout"
     except TrackerLost as err:
@@ -151,7 +151,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     result = TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=success,
                          reason="success" if success else reason, planning_s=round(planning_s, 4),
                          total_s=round(wc.clock.now(), 2), wall_s=round(time.perf_counter() - t_wall, 2),
-                         hand_actions=actions, depth_mm=round(depth_m * 1e3, 2),
-                         tilt_deg=round(float(np.degrees(tilt)), 2), phases=phases)
+                         hand_actions=log.hand_actions, depth_mm=round(depth_m * 1e3, 2),
+                         tilt_deg=round(float(np.degrees(tilt)), 2), phases=log.phases)
     wc.close()
     return result
