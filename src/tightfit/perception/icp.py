@@ -70,17 +70,23 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     source = to_o3d(obs)
     reg = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPlane(
         o3d.pipelines.registration.TukeyLoss(k=0.005)))
+    candidates, best, d_obs = [reg], None, None
     if reg.fitness < MIN_FITNESS or _step_too_large(np.asarray(reg.transformation)):
         # Point-to-plane is ill-conditioned where the visible surface is one cylinder side (a
         # round peg under the palm): it slides along the axis and diverges in a frame.
-        # Point-to-point has no gradient there instead, so it stays put; keep it as the fallback.
-        reg = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint())
-    # reg maps observed points onto the model at T_prev: the object moved by its inverse.
-    T_new = inv(np.asarray(reg.transformation)) @ T_prev
-    _, d_new, _ = renderer.render(m.name, T_new, K, win)
-    _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_new.shape[0])
-    agree, _ = depth_agreement(d_new, d_obs, tol_m)
-    return T_new, float(reg.fitness), float(agree)
+        # Point-to-point has no gradient there instead, so it stays put. Keep whichever of the
+        # two the depth image agrees with better (a large step can also be a real one).
+        candidates.append(_register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint()))
+    for r in candidates:
+        # r maps observed points onto the model at T_prev: the object moved by its inverse.
+        T_new = inv(np.asarray(r.transformation)) @ T_prev
+        _, d_new, _ = renderer.render(m.name, T_new, K, win)
+        if d_obs is None:
+            _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_new.shape[0])
+        agree, _ = depth_agreement(d_new, d_obs, tol_m)
+        if best is None or agree > best[2]:
+            best = (T_new, float(r.fitness), float(agree))
+    return best
 
 
 MAX_ICP_STEP_M = 0.015  # choice: more than any tracked object moves in one frame (1/30 s)
