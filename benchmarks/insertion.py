@@ -87,8 +87,13 @@ def main() -> None:
     ap.add_argument("--trackers", default="oracle,learned", help="first one also runs the hexagon and 0.1 mm rows")
     ap.add_argument("--seeds", type=int, default=12)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--plot", action="store_true", help="only redraw insertion.png from insertion.json")
     args = ap.parse_args()
     trackers = args.trackers.split(",")
+    if args.plot:
+        result = json.loads((RESULTS / "insertion.json").read_text())
+        print(f"wrote {plot_table(result, [t for t in trackers if t in result], RESULTS / 'insertion.png')}")
+        return
     jobs = [{"tracker": t, "task": task, "seed": s, "clearance_m": 0.25e-3}
             for t in trackers for task in TASKS for s in range(args.seeds)]
     jobs += [{"tracker": trackers[0], "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in range(args.seeds)]
@@ -125,6 +130,39 @@ def main() -> None:
                                  "success": sum(r["success"] for r in tight), "trials": len(tight)}
     path = write_result("insertion", result)
     print(f"wrote {path}")
+    print(f"wrote {plot_table(result, trackers, path.with_suffix('.png'))}")
+
+
+def plot_table(result: dict, trackers: list[str], path: pathlib.Path) -> pathlib.Path:
+    """Bar chart of successes per peg (each tracker beside the paper) and median task times."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4))
+    series = [(t, {k: v["success"] for k, v in result[t].items()},
+               {k: v["total_s_median"] for k, v in result[t].items()}) for t in trackers]
+    series.append(("paper (Table I)", {k: v["success"] for k, v in PAPER.items()},
+                   {k: v["total_s_mean"] for k, v in PAPER.items()}))
+    x = np.arange(len(TASKS))
+    w = 0.8 / len(series)
+    for i, (name, succ, tot) in enumerate(series):
+        bars = ax_s.bar(x + i * w, [succ.get(k, 0) for k in TASKS], w, label=name)
+        ax_s.bar_label(bars, fontsize=7)  # a 0 must show too
+        ax_t.bar(x + i * w, [tot.get(k, np.nan) for k in TASKS], w, label=name)
+    n = result["trials_per_object"]
+    ax_s.axhline(11, color="k", lw=0.8, ls="--")
+    ax_s.set(ylabel=f"successes of {n}", ylim=(0, n + 0.5), title="success (target: 11 or more)")
+    ax_t.axhline(60, color="k", lw=0.8, ls="--")
+    ax_t.set(ylabel="s of simulated time", title="task time (ours: median of successes; paper: mean)")
+    for ax in (ax_s, ax_t):
+        ax.set_xticks(x + 0.4 - w / 2, [k.replace("_", " ") for k in TASKS])
+    fig.legend(*ax_s.get_legend_handles_labels(), loc="lower center", ncol=len(series), fontsize=8)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 if __name__ == "__main__":
