@@ -13,84 +13,30 @@ import pytest
 from tightfit.geometry.profiles import PEG_PROFILES
 from tightfit.robot import openhand as oh
 from tightfit.robot.interfaces import Hand
+from tightfit.handmodel.simrig import (CONTACT_BELOW_TOP_M, FLANGE_DOWN_QUAT, LIFT_M, PEG_YAW_RAD, GraspSetup,
+                                       HandRig)
 from tightfit.sim.hand import SimHand, actuator_names, add_hand, fingertip_geom_names, joint_names
-from tightfit.sim.objects import PegSpec, add_peg
+from tightfit.sim.objects import PEG_HEIGHT_M
 from tightfit.sim.physics import apply_default_options, stiffen_geom
-
-PEG_HEIGHT_M = 0.070
-CONTACT_BELOW_TOP_M = 0.012  # where the fingertips should land on the peg
-LIFT_M = 0.10
-# How each peg stands on the table for the grasp (yaw about world z): the triangle shows a face
-# to each finger, the rectangle its long side to the thumb, the pear its narrow end to the thumb.
-PEG_YAW_RAD = {"small_circle": 0.0, "large_circle": 0.0, "pear": np.pi, "triangle": np.pi / 6,
-               "rectangle": np.pi / 2}
-FLANGE_DOWN_QUAT = (0.0, 1.0, 0.0, 0.0)  # 180 deg about x: palm z = world -z, palm y = world -y
 
 
 # --- rig ---------------------------------------------------------------------------------------
-class Rig:
-    """A table, an optional peg and the hand on a servoed x-y-z wrist carriage."""
+class Rig(HandRig):
+    """The hand-model rig (tightfit.handmodel.simrig) with the paper's pegs by name, plus what
+    only these tests look at."""
 
     def __init__(self, peg: str | None = None, flange_quat=FLANGE_DOWN_QUAT, wrist_pos=(0.0, 0.0, 0.32),
                  gravity: bool = True, extra=None) -> None:
-        spec = mujoco.MjSpec()
-        apply_default_options(spec)
-        if not gravity:
-            spec.option.gravity = [0.0, 0.0, 0.0]
-        table = spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.4, 0.4, 0.02],
-                                        pos=[0.0, 0.0, -0.02], friction=[0.5, 0.005, 0.0001])
-        stiffen_geom(table)
-        carriage = spec.worldbody.add_body(name="carriage")
-        for axis, label in (((1, 0, 0), "x"), ((0, 1, 0), "y"), ((0, 0, 1), "z")):
-            carriage.add_joint(name=f"w{label}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(axis))
-        carriage.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=0.5, contype=0, conaffinity=0)
-        flange = carriage.add_body(name="flange", quat=list(flange_quat))
-        self.info = add_hand(flange)
-        for label in "xyz":  # stiff, critically damped wrist servos (like a well-tuned arm)
-            act = spec.add_actuator(name=f"w{label}", target=f"w{label}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            act.gainprm[0] = 3e4
-            act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-            act.biasprm[1] = -3e4
-            act.biasprm[2] = -400.0
-        if peg is not None:
-            yaw = PEG_YAW_RAD[peg]
-            add_peg(spec, PegSpec(PEG_PROFILES[peg]), "peg", quat=(np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)))
-        if extra is not None:
-            extra(spec)
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
-        m, d = self.model, self.data
-        self.wrist_ids = np.array([m.actuator(f"w{lab}").id for lab in "xyz"])
-        for k, lab in enumerate("xyz"):
-            d.qpos[m.joint(f"w{lab}").qposadr[0]] = wrist_pos[k]
-        d.ctrl[self.wrist_ids] = wrist_pos
-        mujoco.mj_forward(m, d)
-        self.hand = SimHand(m, d, self.step)
-        self.palm = m.body("hand/palm").id
-        self.peg = m.body("peg").id if peg is not None else -1
+        setup = GraspSetup(PEG_PROFILES[peg], PEG_YAW_RAD[peg]) if peg is not None else None
+        super().__init__(setup, wrist_pos=wrist_pos, flange_quat=flange_quat, gravity=gravity, extra=extra)
         self.peg_name = peg
-        self.joint_adr = np.array([m.joint(n).qposadr[0] for n in joint_names()])
-
-    def step(self, n: int) -> None:
-        for _ in range(n):
-            mujoco.mj_step(self.model, self.data)
 
     def q(self) -> np.ndarray:
         """Joint angles (f0 prox, f0 dist, f1 prox, ...) from ground truth."""
-        return self.data.qpos[self.joint_adr].copy()
+        return super().q().ravel()
 
     def wrist(self) -> np.ndarray:
         return self.data.ctrl[self.wrist_ids].copy()
-
-    def move_wrist(self, target, duration_s: float) -> None:
-        """Minimum-jerk wrist move (smooth, like a planned arm trajectory)."""
-        p0 = self.wrist()
-        target = np.asarray(target, dtype=float)
-        n = max(1, int(round(duration_s / self.model.opt.timestep)))
-        for k in range(1, n + 1):
-            s = k / n
-            self.data.ctrl[self.wrist_ids] = p0 + (target - p0) * (10 * s**3 - 15 * s**4 + 6 * s**5)
-            mujoco.mj_step(self.model, self.data)
 
     def move_wrist_trapezoid(self, delta, v_max: float = 0.2, a_max: float = 1.5) -> None:
         """Straight wrist move with a trapezoidal speed profile (cruise at v_max)."""
@@ -116,54 +62,14 @@ class Rig:
             self.data.ctrl[self.wrist_ids] = p0 + u * s
             mujoco.mj_step(self.model, self.data)
 
-    def peg_in_palm(self) -> tuple[np.ndarray, np.ndarray]:
-        """Peg position and rotation in the palm frame (ground truth)."""
-        Rp = self.data.xmat[self.palm].reshape(3, 3)
-        R = self.data.xmat[self.peg].reshape(3, 3)
-        return Rp.T @ (self.data.xpos[self.peg] - self.data.xpos[self.palm]), Rp.T @ R
-
-    def tips_touching(self, tol_m: float = 1e-3) -> int:
-        """How many fingertip spheres are within tol_m of the peg."""
-        gp = self.model.geom("peg_geom").id
-        n = 0
-        for name in fingertip_geom_names():
-            g = self.model.geom(name).id
-            n += mujoco.mj_geomDistance(self.model, self.data, g, gp, 0.01, None) < tol_m
-        return n
-
     def peg_contacts(self) -> list[tuple[str, np.ndarray]]:
         """(other geom name, world contact point) for every contact on the peg."""
-        gp = self.model.geom("peg_geom").id
         out = []
         for c in self.data.contact[: self.data.ncon]:
-            if gp in (c.geom1, c.geom2):
-                other = c.geom2 if c.geom1 == gp else c.geom1
+            if self.peg_geom in (c.geom1, c.geom2):
+                other = c.geom2 if c.geom1 == self.peg_geom else c.geom1
                 out.append((self.model.geom(other).name, c.pos.copy()))
         return out
-
-    # --- the grasp, as a sensorless controller would do it ----------------------------------
-    def grasp_plan(self) -> tuple[np.ndarray, float]:
-        """Grasp command from the peg's nominal outline, and the wrist height for the contact."""
-        profile = PEG_PROFILES[self.peg_name]
-        yaw = PEG_YAW_RAD[self.peg_name]
-        c, s = np.cos(yaw), np.sin(yaw)
-        world_xy = profile.vertices @ np.array([[c, -s], [s, c]]).T
-        palm_xy = world_xy * np.array([1.0, -1.0])  # palm y = world -y with the hand palm down
-        widths = oh.grasp_widths(palm_xy)
-        cmd = oh.grasp_command(widths)
-        depth = oh.fingertip_at_contact(float(widths[oh.THUMB]), oh.THUMB)[2]
-        wrist_z = PEG_HEIGHT_M - CONTACT_BELOW_TOP_M + depth + oh.PALM_THICKNESS_M
-        return cmd, wrist_z
-
-    def grasp_and_lift(self) -> np.ndarray:
-        """Descend over the peg, close, lift by LIFT_M; returns the grasp command."""
-        cmd, wrist_z = self.grasp_plan()
-        self.move_wrist([0.0, 0.0, wrist_z], 0.8)
-        self.hand.set_actuators(cmd, 0.4)
-        self.step(150)
-        self.move_wrist([0.0, 0.0, wrist_z + LIFT_M], 0.8)
-        self.step(100)
-        return cmd
 
 
 def _rotvec_in_palm(R0: np.ndarray, R: np.ndarray) -> np.ndarray:

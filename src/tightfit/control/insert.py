@@ -164,15 +164,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     _align_yaw(ctx, symmetry)
 
     # --- tilt by beta0 in the hand (Alg. 2) -----------------------------------------------
-    if config.tilt_toward_lean:
-        # The grasp seldom leaves the peg exactly upright. Tilting it further the way it already
-        # leans (-pi_1 instead of pi_1, with M on that side) asks less of the hand than turning
-        # it through upright, and every degree of in-hand rotation risks a pad letting go.
-        T_peg, T_hole = ctx.poses()
-        pi1_w = T_peg[:3, :2] @ frame.pi_1
-        if T_peg[:3, 2] @ pi1_w - (T_peg[:3, 2] @ T_hole[:3, 2]) * (T_hole[:3, 2] @ pi1_w) < 0:
-            frame = manipulation_frame(peg.profile, -frame.pi_1)
-            ctx.T_peg_M = frame.T_peg_M()
     h = peg.height_m - config.grasp_below_top_m
     beta = config.beta0_rad if config.beta0_rad is not None else config.beta0_scale * start_angle_rad(d_o, h)
     log.phase("rotate_beta0", clock.now())

@@ -1,8 +1,7 @@
 """A small standalone MuJoCo rig for checking the hand model against the simulated hand.
 
 A table, one peg standing on it, and the hand palm down on a wrist carriage driven by three stiff
-slide-joint servos (the approach of tests/test_hand.py, copied here so that library code never
-imports tests). Ground truth (fingertip positions, peg pose) is read only by evaluation code:
+slide-joint servos (tests/test_hand.py builds its rig on this one). Ground truth (fingertip positions, peg pose) is read only by evaluation code:
 the learned model g never sees it.
 """
 from __future__ import annotations
@@ -38,12 +37,19 @@ class GraspSetup:
 
 
 class HandRig:
-    """A table, a peg and the hand on a servoed x-y-z wrist carriage (2 ms steps)."""
+    """A table, a peg (none without a setup) and the hand on a servoed x-y-z wrist carriage.
 
-    def __init__(self, setup: GraspSetup, wrist_pos=(0.0, 0.0, 0.32)) -> None:
+    flange_quat turns the hand on the carriage (default palm down); extra(spec) adds to the
+    scene before it is compiled (tests use it for obstacles).
+    """
+
+    def __init__(self, setup: GraspSetup | None, wrist_pos=(0.0, 0.0, 0.32), flange_quat=FLANGE_DOWN_QUAT,
+                 gravity: bool = True, extra=None) -> None:
         self.setup = setup
         spec = mujoco.MjSpec()
         apply_default_options(spec)
+        if not gravity:
+            spec.option.gravity = [0.0, 0.0, 0.0]
         table = spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.4, 0.4, 0.02],
                                         pos=[0.0, 0.0, -0.02], friction=[0.5, 0.005, 0.0001])
         stiffen_geom(table)
@@ -51,16 +57,19 @@ class HandRig:
         for axis, label in (((1, 0, 0), "x"), ((0, 1, 0), "y"), ((0, 0, 1), "z")):
             carriage.add_joint(name=f"w{label}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(axis))
         carriage.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=0.5, contype=0, conaffinity=0)
-        flange = carriage.add_body(name="flange", quat=list(FLANGE_DOWN_QUAT))
+        flange = carriage.add_body(name="flange", quat=list(flange_quat))
         add_hand(flange)
-        for label in "xyz":
+        for label in "xyz":  # stiff, critically damped wrist servos (like a well-tuned arm)
             act = spec.add_actuator(name=f"w{label}", target=f"w{label}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
             act.gainprm[0] = 3e4
             act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
             act.biasprm[1] = -3e4
             act.biasprm[2] = -400.0
-        yaw = setup.yaw_rad
-        add_peg(spec, PegSpec(setup.profile), "peg", quat=(np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)))
+        if setup is not None:
+            yaw = setup.yaw_rad
+            add_peg(spec, PegSpec(setup.profile), "peg", quat=(np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)))
+        if extra is not None:
+            extra(spec)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         m, d = self.model, self.data
@@ -71,9 +80,9 @@ class HandRig:
         mujoco.mj_forward(m, d)
         self.hand = SimHand(m, d, self.step)
         self.palm = m.body("hand/palm").id
-        self.peg = m.body("peg").id
+        self.peg = m.body("peg").id if setup is not None else -1
         self.tip_geoms = np.array([m.geom(n).id for n in fingertip_geom_names()])
-        self.peg_geom = m.geom("peg_geom").id
+        self.peg_geom = m.geom("peg_geom").id if setup is not None else -1
         self.joint_adr = np.array([m.joint(n).qposadr[0] for n in joint_names()])
 
     def step(self, n: int) -> None:

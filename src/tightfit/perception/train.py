@@ -47,12 +47,12 @@ def load_shards(data_dir: str | pathlib.Path) -> list[pathlib.Path]:
 
 def _load(paths: list[pathlib.Path]) -> dict[str, np.ndarray]:
     """All shards in one set of arrays, filled in place (no second copy of 100k+ pairs)."""
+    with np.load(paths[0]) as z:
+        spec = {k: (z[k].shape[1:], z[k].dtype) for k in z.files}
     sizes = []
     for p in paths:
         with np.load(p) as z:
             sizes.append(len(z["dt"]))
-            if not sizes[1:]:
-                spec = {k: (z[k].shape[1:], z[k].dtype) for k in z.files}
     if "centre" not in spec:
         raise ValueError(f"{paths[0].parent} holds shards of the old format (rotation about the origin): "
                          f"regenerate them with `tightfit tracker generate`")

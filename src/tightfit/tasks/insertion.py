@@ -27,7 +27,6 @@ class InsertionConfig:
     grasp_below_top_m: float = 0.022  # commanded fingertip height below the peg's top face
     lift_m: float = 0.10
     grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
-    tilt_toward_lean: bool = False  # tilt by beta0 to the side (+-pi_1) the grasped peg leans to
     regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
     rotation_tol_rad: float = np.radians(1.5)
     max_rotation_actions: int = 120
