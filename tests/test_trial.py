@@ -43,9 +43,13 @@ class _LosesTrack(OracleTracker):
 
 
 def test_lost_track_ends_the_trial_with_a_reason() -> None:
-    r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=_LosesTrack)
+    made = []
+    r = run_trial("large_circle", seed=0, tracker="oracle",
+                  tracker_factory=lambda wc: made.append(_LosesTrack(wc)) or made[0])
     assert not r.success and r.reason.startswith("tracker_lost")
     assert 8.0 < r.total_s < 20.0
+    # The tracker saw every 30 Hz frame, not only those at which the controller asked.
+    assert made[0].frames_processed >= 30 * r.total_s - 2
     # What was done before the loss is still reported (the grasp: one phase, its hand actions).
     assert [name for name, _ in r.phases] == ["grasp"] and r.hand_actions >= 1
 

@@ -86,6 +86,16 @@ def make_tracker(kind: str, wc: Workcell):
     return tracker
 
 
+def track_every_frame(wc: Workcell, tracker) -> None:
+    """Let the tracker see every camera frame as it comes, as a real one runs in its own 30 Hz
+    loop beside the controller. Without this it sees only the frames at which the controller
+    asks for poses, and a blocking 2 s lift reaches it as one 10 cm jump."""
+    update = getattr(tracker, "update", None)
+    if update is not None:
+        # Polled every few physics steps; update() does work only when a new frame has ticked.
+        wc.add_observer(lambda _wc: update(), 0.25 / wc.robot.camera.frame_rate_hz)
+
+
 def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned", profile: Profile | None = None,
               clearance_m: float = 0.25e-3, config: InsertionConfig | None = None, video=None,
               workcell_overrides: dict | None = None, tracker_factory=None) -> TrialResult:
@@ -109,6 +119,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         return TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=False, reason=f"init_failed: {err}",
                            planning_s=0.0, total_s=0.0, wall_s=round(time.perf_counter() - t_wall, 2),
                            hand_actions=0, depth_mm=0.0, tilt_deg=0.0, phases=[])
+    track_every_frame(wc, trk)
     writer = None
     if video is not None:
         from tightfit.experiments.render import attach_video
