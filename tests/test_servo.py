@@ -102,6 +102,7 @@ class FakeWorld:
         self.T_world_hole[:3, 3] = [0.56, 0.01, 0.01]
         self.lost = False
         self.peg_noise_m = 0.0  # the tracker's error on the peg's xy position (uniform, +-)
+        self.peg_yaw_noise_rad = 0.0  # the tracker's error on the peg's yaw (a round peg's is arbitrary)
         self._rng = np.random.default_rng(0)
 
     def T_world_peg(self):
@@ -116,13 +117,16 @@ class FakeWorld:
         t = self.clock.now()
         T_peg = self.T_world_peg()
         T_peg[:2, 3] += self._rng.uniform(-self.peg_noise_m, self.peg_noise_m, 2)
+        yaw = self._rng.uniform(-self.peg_yaw_noise_rad, self.peg_yaw_noise_rad)
+        T_peg[:3, :3] = T_peg[:3, :3] @ tilt_about([0.0, 0.0, 1.0], yaw) if yaw else T_peg[:3, :3]
         return {"peg": ObjectPose("peg", T_peg, 1.0, self.lost, t),
                 "hole": ObjectPose("hole", self.T_world_hole, 1.0, False, t)}
 
 
-def _ctx(world: FakeWorld) -> ServoContext:
+def _ctx(world: FakeWorld, T_peg_M=None, any_yaw: bool = False) -> ServoContext:
     return ServoContext(arm=CartesianArm(world.arm), hand=world.hand, clock=world.clock, tracker=world,
-                        policy=PatternPolicy(), peg="peg", hole="hole", T_peg_M=np.eye(4), hole_depth_m=0.025)
+                        policy=PatternPolicy(), peg="peg", hole="hole",
+                        T_peg_M=np.eye(4) if T_peg_M is None else T_peg_M, hole_depth_m=0.025, any_yaw=any_yaw)
 
 
 @pytest.mark.parametrize("axis", [np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.6, 0.8, 0.0])])
@@ -145,6 +149,28 @@ def test_translation_servo_aligns_despite_the_arm_error() -> None:
     assert dz <= 0.002 and p[2] - top[2] == pytest.approx(dz, abs=1e-9)
     assert np.all(np.abs(p[:2] - top[:2]) <= 0.0008 + 1e-9)  # aligned to gamma, not to the model
     assert ctx.log.arm_steps > 10
+
+
+def test_round_peg_takes_its_yaw_from_the_hand() -> None:
+    """A tracker's yaw of a round peg is arbitrary: M (on the rim along pi_1) must not follow it."""
+    world = FakeWorld()
+    world.hand.a = world.hand.a0 + 0.05 * openhand.ROTATION_PATTERNS["x"]  # tilted in the hand
+    world.peg_yaw_noise_rad = np.pi
+    T_peg_M = np.eye(4)
+    T_peg_M[:3, 3] = [0.015, 0.0, 0.0]  # the rim point along pi_1 = the peg's x
+    ctx = _ctx(world, T_peg_M, any_yaw=True)
+    ms = [(ctx.poses()[0] @ T_peg_M)[:3, 3] for _ in range(20)]
+    assert np.ptp(ms, axis=0).max() < 1e-9  # the same M whatever yaw the tracker reports
+    flange_x = world.arm.T_world_flange()[:3, 0]
+    T_true = world.T_world_peg()
+    m_dir = ms[0] - T_true[:3, 3]
+    assert m_dir @ flange_x > 0.0145  # M lies on the rim towards the flange's x (pi_1 at the grasp)
+    assert abs(m_dir @ T_true[:3, 2]) < 1e-9  # in the bottom face
+    # Without it, the same tracker sends Algorithm 3 chasing an M that circles the axis.
+    dz = translation_servo(ctx, np.array([0.0, 0.0, 0.025]), delta_c_m=0.002, gamma_m=0.0008, sigma_m=0.002)
+    assert dz <= 0.002
+    free = _ctx(world, T_peg_M, any_yaw=False)
+    assert np.ptp([(free.poses()[0] @ T_peg_M)[:3, 3] for _ in range(20)], axis=0).max() > 0.01
 
 
 def test_spiral_stops_when_seated_and_times_out_otherwise() -> None:

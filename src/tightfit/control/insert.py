@@ -105,7 +105,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     cart = CartesianArm(arm, planner)
     ctx = ServoContext(arm=cart, hand=hand, clock=clock, tracker=tracker, policy=policy,
                        peg=peg.peg_name, hole=peg.hole_name, T_peg_M=frame.T_peg_M(),
-                       hole_depth_m=peg.hole_depth_m, log=log if log is not None else EventLog())
+                       hole_depth_m=peg.hole_depth_m, log=log if log is not None else EventLog(),
+                       any_yaw=symmetry >= 12)
     log = ctx.log
 
     # --- grasp along pi_1 and lift -----------------------------------------------------

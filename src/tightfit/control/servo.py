@@ -48,14 +48,37 @@ class ServoContext:
     T_peg_M: NDArray[np.float64]  # manipulation frame in the peg frame
     hole_depth_m: float
     log: EventLog = field(default_factory=EventLog)
+    # The outline fits the hole at any yaw (a circle): the tracker's yaw of it is arbitrary and
+    # drifts, and M (an edge point along pi_1) would circle the axis with it. Its yaw is then
+    # taken from the hand instead: pi_1 points along the flange's x, as the grasp set it.
+    any_yaw: bool = False
 
     def poses(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         T_peg, T_hole = poses_or_raise(self.tracker, self.peg, self.hole)
+        if self.any_yaw:
+            T_peg = yaw_from_direction(T_peg, self.T_peg_M[:3, 0], self.R_world_palm()[:, 0])
         return T_peg, T_hole
 
     def R_world_palm(self) -> NDArray[np.float64]:
         # The palm frame is the flange frame turned by nothing (openhand: palm z = flange z).
         return self.arm.kin.fk(np.asarray(self.arm.arm.joint_positions()))[:3, :3]
+
+
+def yaw_from_direction(T_world_peg: NDArray[np.float64], axis_peg: NDArray[np.float64],
+                       direction_world: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The same pose turned about its own z so that axis_peg (a peg-frame direction in its xy
+    plane) points along direction_world as nearly as the peg's z allows."""
+    z = T_world_peg[:3, 2]
+    a = direction_world - (direction_world @ z) * z
+    if np.linalg.norm(a) < 1e-6:
+        return T_world_peg  # direction along the axis: no yaw to take from it
+    a /= np.linalg.norm(a)
+    u = np.array([axis_peg[0], axis_peg[1], 0.0]) / np.hypot(axis_peg[0], axis_peg[1])
+    R_target = np.column_stack([a, np.cross(z, a), z])
+    R_local = np.column_stack([u, np.cross([0.0, 0.0, 1.0], u), [0.0, 0.0, 1.0]])
+    T = T_world_peg.copy()
+    T[:3, :3] = R_target @ R_local.T
+    return T
 
 
 def tilt_error(z_peg: NDArray[np.float64], z_target: NDArray[np.float64]) -> NDArray[np.float64]:
