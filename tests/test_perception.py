@@ -277,3 +277,27 @@ def test_network_shapes_and_bounds():
         t, r = net(x, x)
     assert t.shape == (2, 3) and r.shape == (2, 3)
     assert t.abs().max() < 1 and r.abs().max() < 1
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_icp_leaves_out_points_of_the_other_tracked_object(seed):
+    """A seated peg is surrounded by its hole's top face: fitting those points pulled the
+    triangle ~13 mm off (measured); the hole's model, at its tracked pose, explains them."""
+    from tightfit.perception.icp import ICPTracker
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="triangle", seed=seed, peg_in_hole=True))
+    try:
+        gt = wc.ground_truth()
+        tr = ICPTracker(wc.robot.camera, wc.robot.clock, list(workcell_models("triangle")))
+        T = gt.T_world_peg().copy()
+        T[:3, 3] += [0.002, -0.002, -0.004]
+        tr.initialize({"triangle": T, "triangle_hole": gt.T_world_hole()})
+        tr.spin(0.5)
+        p = tr.current_poses()
+        assert np.linalg.norm(p["triangle"].T_world_obj[:3, 3] - gt.T_world_peg()[:3, 3]) < 1.5e-3
+        assert np.linalg.norm(p["triangle_hole"].T_world_obj[:3, 3] - gt.T_world_hole()[:3, 3]) < 1e-3
+        assert not p["triangle"].lost
+    finally:
+        wc.close()

@@ -35,17 +35,22 @@ class ICPTracker(Tracker):
         K = self.camera.intrinsics
         out = {}
         for name, T_prev in T_cam_prev.items():
-            T_new, fitness, agree = icp_step(self.renderer, self.models[name], T_prev, frame, K, self.stride)
+            others = [(n, T) for n, T in T_cam_prev.items() if n != name]
+            T_new, fitness, agree = icp_step(self.renderer, self.models[name], T_prev, frame, K, self.stride,
+                                             others=others)
             out[name] = (T_new, agree, bool(fitness >= MIN_FITNESS and agree >= MIN_AGREEMENT))
         return out
 
 
 def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RGBDFrame, K,
-             stride: int = 2, tol_m: float = 0.006) -> tuple[NDArray, float, float]:
+             stride: int = 2, tol_m: float = 0.006,
+             others: list[tuple[str, NDArray]] = ()) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
     The model is rendered at T_prev (its visible surface only); observed points inside the
     object's bounding sphere (+2 cm) are registered onto it with a robust (Tukey) loss.
+    others: the other tracked objects' (name, camera-frame pose); observed points that their
+    models explain are left out (a peg coming down onto its hole must not fit the hole's top).
     """
     import open3d as o3d
 
@@ -62,6 +67,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     c = transform(T_prev, m.centre[None])[0]
     if len(obs):
         obs = obs[np.linalg.norm(obs - c, axis=1) < m.radius_m + 0.02]
+        obs = _drop_explained_by(obs, others, renderer, m, c, win, K)
     if len(model_pts) < 30 or len(obs) < 30:
         return T_prev, 0.0, 0.0
     target = to_o3d(model_pts)
@@ -87,6 +93,30 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         if best is None or agree > best[2]:
             best = (T_new, float(r.fitness), float(agree))
     return best
+
+
+OTHER_OBJECT_TOL_M = 0.004  # choice: depth noise at ~0.7 m plus the other object's tracking error
+
+
+def _drop_explained_by(obs: NDArray, others, renderer: PriorRenderer, m: ObjectModel, centre: NDArray,
+                       win: CropWindow, K) -> NDArray:
+    """obs without the points that lie on another tracked object's model surface (rendered at its
+    tracked pose in the same window), unless this object's bounding sphere is far from it."""
+    n = renderer.crop_px
+    d_other = None
+    for name, T in others:
+        o = renderer.models[name]
+        if np.linalg.norm(transform(T, o.centre[None])[0] - centre) > m.radius_m + o.radius_m + 0.02:
+            continue
+        _, d, _ = renderer.render(name, T, K, win)
+        d_other = d if d_other is None else np.where((d > 0) & ((d_other == 0) | (d < d_other)), d, d_other)
+    if d_other is None or not len(obs):
+        return obs
+    half = win.side_px / 2
+    iu = ((K.fx * obs[:, 0] / obs[:, 2] + K.cx - (win.u - half)) / win.side_px * n).astype(np.int64)
+    iv = ((K.fy * obs[:, 1] / obs[:, 2] + K.cy - (win.v - half)) / win.side_px * n).astype(np.int64)
+    d = d_other[np.clip(iv, 0, n - 1), np.clip(iu, 0, n - 1)]
+    return obs[~((d > 0) & (np.abs(obs[:, 2] - d) < OTHER_OBJECT_TOL_M))]
 
 
 MAX_ICP_STEP_M = 0.015  # choice: more than any tracked object moves in one frame (1/30 s)

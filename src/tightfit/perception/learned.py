@@ -96,8 +96,9 @@ class LearnedTracker(Tracker):
             if self.icp_polish and agree >= MIN_AGREEMENT:
                 # Gate (DESIGN.md): ICP is precise when it converges and gross when it does not,
                 # so keep its answer only if the depth agrees better at a tight tolerance.
+                others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
                 T_icp, _, agree_icp = icp_step(self._icp_renderer, self.models[name], T, frame, K,
-                                               tol_m=POLISH_TOL_M)
+                                               tol_m=POLISH_TOL_M, others=others)
                 _, d_check, _ = self._icp_renderer.render(name, T, K, win)
                 _, o_check = crop_observed(frame.rgb, frame.depth_m, win, n=d_check.shape[0])
                 agree_net, _ = depth_agreement(d_check, o_check, POLISH_TOL_M)
