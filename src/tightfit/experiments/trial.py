@@ -80,12 +80,14 @@ def make_tracker(kind: str, wc: Workcell):
     missing = [n for n, r in est.items() if not r.success]
     if missing or len(est) < len(models):
         raise InitialPoseFailed(f"initial pose estimation found no fit for {missing or 'some objects'}")
+    # The hole is fixed to the table (a compliant mount moves it by millimetres at most).
+    static = (wc.hole_name,) if wc.config.hole_mount == "rigid" else ()
     if kind == "learned":
         # The network with its gated ICP polish: the network alone is 5-7 mm and 5-8 deg off on
         # a carried peg (benchmarks/results/tracker.json), too coarse for 0.25 mm of clearance.
-        tracker = LearnedTracker(cam, wc.robot.clock, models, icp_polish=True)
+        tracker = LearnedTracker(cam, wc.robot.clock, models, icp_polish=True, static=static)
     else:
-        tracker = ICPTracker(cam, wc.robot.clock, models)
+        tracker = ICPTracker(cam, wc.robot.clock, models, static=static)
     tracker.initialize({n: r.T_world_obj for n, r in est.items()})
     return tracker
 

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from tightfit.perception.models import ObjectModel
 from tightfit.perception.pointcloud import backproject, backproject_crop, to_o3d, transform
 from tightfit.perception.render import CropWindow, PriorRenderer, crop_observed, crop_window_for
-from tightfit.perception.se3 import inv
+from tightfit.perception.se3 import inv, make_T, so3_exp, so3_log
 from tightfit.perception.tracker import Tracker, depth_agreement
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
@@ -26,8 +26,8 @@ class ICPTracker(Tracker):
     """Frame-to-model point-to-plane ICP on depth alone."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel], render_px: int = 96,
-                 stride: int = 2) -> None:
-        super().__init__(camera, clock, models)
+                 stride: int = 2, static: tuple[str, ...] = ()) -> None:
+        super().__init__(camera, clock, models, static)
         self.renderer = PriorRenderer(models, crop_px=render_px)
         self.stride = stride
 
@@ -83,9 +83,11 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         # Point-to-point has no gradient there instead, so it stays put. Keep whichever of the
         # two the depth image agrees with better (a large step can also be a real one).
         candidates.append(_register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint()))
+    normals = np.asarray(target.normals)
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
-        T_new = inv(np.asarray(r.transformation)) @ T_prev
+        motion = _well_constrained_part(inv(np.asarray(r.transformation)), r, model_pts, normals, c, m.radius_m)
+        T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
         if d_obs is None:
             _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_new.shape[0])
@@ -93,6 +95,35 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         if best is None or agree > best[2]:
             best = (T_new, float(r.fitness), float(agree))
     return best
+
+
+# choice: a motion direction the visible surface constrains less than this fraction of the best
+# one is left at the prediction (a round peg's side under the palm does not fix its axial slide)
+DEGENERATE_RATIO = 0.02
+
+
+def _well_constrained_part(motion: NDArray, reg, model_pts: NDArray, normals: NDArray, centre: NDArray,
+                           radius_m: float) -> NDArray:
+    """The ICP motion with its poorly constrained directions removed (solution remapping).
+
+    The point-to-plane information matrix of the final correspondences, for a motion about the
+    object's centre (rotation scaled by its radius, so both parts are in metres), says which
+    directions the data fix; the motion is projected onto those, the rest stays as predicted.
+    """
+    corr = np.asarray(reg.correspondence_set)
+    if len(corr) < 6:
+        return motion
+    q, n = model_pts[corr[:, 1]] - centre, normals[corr[:, 1]]
+    J = np.hstack([np.cross(q, n) / radius_m, n])
+    w, V = np.linalg.eigh(J.T @ J)
+    good = V[:, w > DEGENERATE_RATIO * w[-1]]
+    if good.shape[1] == 6:
+        return motion
+    R, t = motion[:3, :3], motion[:3, 3]
+    xi = np.concatenate([so3_log(R) * radius_m, R @ centre + t - centre])
+    xi = good @ (good.T @ xi)
+    R2 = so3_exp(xi[:3] / radius_m)
+    return make_T(R2, xi[3:] + centre - R2 @ centre)
 
 
 OTHER_OBJECT_TOL_M = 0.004  # choice: depth noise at ~0.7 m plus the other object's tracking error

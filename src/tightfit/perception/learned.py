@@ -39,8 +39,8 @@ class LearnedTracker(Tracker):
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
                  weights: str | pathlib.Path | None = None, iterations: int = 2, threads: int = 1,
-                 icp_polish: bool = False, network_rotation: bool = True) -> None:
-        super().__init__(camera, clock, models)
+                 icp_polish: bool = False, network_rotation: bool = True, static: tuple[str, ...] = ()) -> None:
+        super().__init__(camera, clock, models, static)
         from tightfit.perception.train import load_network
 
         path = pathlib.Path(weights) if weights is not None else DEFAULT_WEIGHTS

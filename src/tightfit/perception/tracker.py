@@ -43,9 +43,17 @@ class _TrackState:
 class Tracker(ABC):
     """Base class: frame scheduling, world/camera frames, lost state and re-initialisation."""
 
-    def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel]) -> None:
+    def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
+                 static: tuple[str, ...] = ()) -> None:
+        """static: objects known to stay where they are (a hole fixed to the table): each frame's
+        estimate only nudges their pose (static_gain), so a peg working in the hole beside them,
+        or a hand over them, cannot drag them along."""
         if not models:
             raise PerceptionError("a tracker needs at least one object model")
+        unknown = set(static) - {m.name for m in models}
+        if unknown:
+            raise PerceptionError(f"static objects {sorted(unknown)} are not among the tracked models")
+        self.static = frozenset(static)
         self.camera = camera
         self.clock = clock
         self.models = {m.name: m for m in models}
@@ -135,6 +143,8 @@ class Tracker(ABC):
             dt = frame.time_s - s.time_s
             s.time_s = frame.time_s
             s.confidence = confidence
+            if ok and name in self.static:
+                T_cam_obj = _blend(s.T_cam_obj, T_cam_obj, self.static_gain)
             if ok:
                 if 0.0 < dt < 0.2:  # consecutive good frames: update the motion estimate
                     s.velocity_m_s = (T_cam_obj[:3, 3] - s.T_cam_obj[:3, 3]) / dt
@@ -148,6 +158,7 @@ class Tracker(ABC):
                 if s.bad_frames >= self.lost_after_frames:
                     s.lost = True
 
+    static_gain = 0.05  # choice: a static object's pose averages its last ~20 frames (0.7 s)
     lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
     # choice: fraction of the last frame-to-frame translation carried into the next frame's
     # starting pose (a damped constant-velocity prior): a carried peg moves up to ~2 mm a frame
@@ -165,6 +176,14 @@ class Tracker(ABC):
     @abstractmethod
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict[str, tuple[NDArray, float, bool]]:
         """New camera-frame pose, confidence and "evidence is good" for each active object."""
+
+
+def _blend(T_old: NDArray, T_new: NDArray, gain: float) -> NDArray[np.float64]:
+    """T_old moved the fraction gain of the way to T_new (rotation along the geodesic)."""
+    from tightfit.perception.se3 import make_T, so3_exp, so3_log
+
+    R = T_old[:3, :3] @ so3_exp(gain * so3_log(T_old[:3, :3].T @ T_new[:3, :3]))
+    return make_T(R, T_old[:3, 3] + gain * (T_new[:3, 3] - T_old[:3, 3]))
 
 
 def depth_agreement(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> tuple[float, float]:
