@@ -186,6 +186,51 @@ def test_tracker_starts_each_frame_from_a_damped_constant_velocity_prediction(pe
     assert np.allclose(lag[2:], (1 - tr.motion_prior) * 0.002, atol=1e-9)  # then 70 % of it predicted
 
 
+def test_a_carried_object_starts_each_frame_moved_with_its_carrier(pear_models):
+    """With a carrier (the hand), the prediction is the carrier's motion, and a frame without
+    evidence still moves the object with it instead of leaving it behind."""
+    speed = 0.06
+
+    class Blind(Tracker):
+        starts: list = []
+
+        def _track(self, frame, prev):
+            self.starts.append(prev["pear"][:3, 3].copy())
+            return {"pear": (prev["pear"], 0.0, 0.4 < frame.time_s < 0.6)}  # evidence only briefly
+
+    clock = FakeClock()
+    tr = Blind(FakeCamera(clock, _empty_frames), clock, [pear_models[0]])
+    tr.lost_after_frames = 1000
+    tr.initialize({"pear": make_T(np.eye(3), [0.0, 0.0, 0.6])})
+    flange = lambda: make_T(so3_exp([0.0, 0.0, 0.3 * clock.now()]), [speed * clock.now(), 0.1, 0.0])
+    tr.carry("pear", flange)
+    tr.spin(1.0)
+    T_expected = flange() @ inv(make_T(np.eye(3), [0.0, 0.1, 0.0])) @ make_T(np.eye(3), [0.0, 0.0, 0.6])
+    assert np.allclose(tr.get_poses()["pear"].T_world_obj, T_expected, atol=1e-9)
+    assert np.allclose(np.diff(np.array(tr.starts)[:, 2]), 0.0)  # turning about z keeps the height
+    tr.carry("pear", None)
+    tr.spin(0.2)  # free again, no evidence: it stays where it was last seen
+    assert np.allclose(tr.get_poses()["pear"].T_world_obj[:3, 3], T_expected[:3, 3], atol=1e-9)
+    with pytest.raises(PerceptionError, match="not being tracked"):
+        tr.carry("peg", flange)
+
+
+def test_a_static_object_is_only_nudged_by_each_frame(pear_models):
+    class Jumpy(Tracker):
+        def _track(self, frame, prev):
+            return {"pear_hole": (make_T(np.eye(3), [0.01, 0.0, 0.7]), 1.0, True)}  # 1 cm off, steadily
+
+    clock = FakeClock()
+    tr = Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",))
+    tr.initialize({"pear_hole": make_T(np.eye(3), [0.0, 0.0, 0.7])})
+    tr.spin(1 / 30)
+    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01 * tr.static_gain)
+    tr.spin(3.0)  # a lasting change is followed within seconds
+    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01, abs=1e-4)
+    with pytest.raises(PerceptionError, match="static objects"):
+        Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("peg",))
+
+
 def test_noise_wrapper_bounds_and_determinism(pear_models):
     from tightfit.perception.noise import NoisyTracker
 

@@ -149,6 +149,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         clock.sleep(0.3)
     else:
         raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
+    # Held from here on: a tracker that can use it predicts the peg moving with the hand, as the
+    # arm's encoders and its nominal model see the hand move (the controller's own knowledge).
+    if hasattr(tracker, "carry"):
+        tracker.carry(peg.peg_name, lambda: kin.fk(np.asarray(arm.joint_positions(), dtype=float)))
     for fraction in (1.0, 0.6, 0.35):  # near the workspace edge the wrist may not reach a full lift
         try:
             cart.move_by([0.0, 0.0, fraction * config.lift_m])
@@ -208,6 +212,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                               backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
                               centring_gain=config.spiral_centring_gain,
                               upright_gain_per_s=config.spiral_upright_gain_per_s,
+                              upright_when_entered=config.spiral_upright_when_entered,
                               yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
                               if config.spiral_yaw_servo else None)
     log.phase("done", clock.now())

@@ -151,7 +151,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      upright_gain_per_s: float = 1.0, max_preload_m: float = 0.004,
                      hover_xy_m: float = 0.0001, hover_tilt_rad: float = np.radians(1.5),
                      entered_m: float = 0.0005, backout_tilt_rad: float = np.radians(4.0),
-                     max_hover_s: float = np.inf, stall_s: float = 6.0,
+                     max_hover_s: float = np.inf, stall_s: float = 6.0, upright_when_entered: bool = False,
                      yaw_error: Callable[[NDArray, NDArray], float] | None = None,
                      yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5),
                      max_yaw_turn_rad: float = np.radians(10.0)) -> bool:
@@ -164,7 +164,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     instead of an ever-growing one that would pop the peg out of the fingers).
     On the rim it pushes only once the peg reads centred and upright (else it hovers, at most
     max_hover_s in all); a peg that has entered but tilts past backout_tilt or stops going in
-    for stall_s is pulled back to the rim, straightened and tried again.
+    for stall_s is pulled back to the rim, straightened and tried again; the hand pulls only as
+    far as the peg follows (a jammed peg that stays put would slide out of the fingers).
+    Once the peg has entered, the hole walls align it: the hand stops servoing its tilt unless
+    upright_when_entered (a tracker's degree of tilt error, servoed to, wedges it at 0.25 mm).
     Ends when the tracker sees the peg within seated_tol of full depth (True) or on timeout.
     """
     t0 = ctx.clock.now()
@@ -172,6 +175,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
     yaw_turned = 0.0
+    backout_t0, backout_depth0, backout_rise = None, 0.0, 0.0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
@@ -199,8 +203,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             entered, best_depth, t_best = True, depth, now
         if entered and depth < best_depth - 0.0005:
             best_depth, t_best = depth, now  # still going in
-        if entered and (tilt > backout_tilt_rad or now - t_best > stall_s):
+        if entered and not backing_out and (tilt > backout_tilt_rad or now - t_best > stall_s):
             backing_out = True  # tilted into a wedge, or jammed: pull out to the rim and retry
+            backout_t0, backout_depth0, backout_rise = now, depth, 0.0
+        if backing_out and now - backout_t0 > stall_s and depth - backout_depth0 < 0.001:
+            backing_out, t_best, best_depth = False, now, depth  # stuck fast: push and spiral again
         if depth > ctx.hole_depth_m:
             entered = backing_out = False  # out (again): straighten and centre before pushing
         # A tracker that cannot resolve hover_xy keeps reading "off centre": after max_hover_s
@@ -215,10 +222,15 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         else:
             want_down = (depth0 - depth) + max_preload_m - commanded_descent
         dz = float(np.clip(want_down, -descend_m_s * action_s, descend_m_s * action_s))
+        if backing_out and dz < 0:
+            if backout_rise - (depth - backout_depth0) > max_preload_m:
+                dz = 0.0  # the peg is not coming up with the hand: do not pull further
+            backout_rise -= dz
         commanded_descent += dz
         # Keep the peg upright with the hand while it goes down (the spiral rides on top).
-        w_palm = ctx.R_world_palm().T @ tilt_error(T_peg[:3, 2], T_hole[:3, 2])
-        base = np.clip(base + ctx.policy.predict(upright_gain_per_s * w_palm[:2]) * action_s, lo, hi)
+        if upright_when_entered or not entered or backing_out:
+            w_palm = ctx.R_world_palm().T @ tilt_error(T_peg[:3, 2], T_hole[:3, 2])
+            base = np.clip(base + ctx.policy.predict(upright_gain_per_s * w_palm[:2]) * action_s, lo, hi)
         e_world = T_hole[:3, :2] @ T_hole_peg[:2, 3]
         step_xy = -centring_gain * e_world[:2]
         n = np.linalg.norm(step_xy)

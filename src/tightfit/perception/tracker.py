@@ -38,6 +38,8 @@ class _TrackState:
     bad_frames: int = 0
     time_s: float = -1.0
     velocity_m_s: NDArray[np.float64] | None = None  # camera frame, of the object's origin
+    carrier: object = None  # callable -> world pose of what holds the object (see Tracker.carry)
+    T_world_carrier: NDArray[np.float64] | None = None  # its pose at the last processed frame
 
 
 class Tracker(ABC):
@@ -95,6 +97,17 @@ class Tracker(ABC):
         self.initialize({n: found[n].T_world_obj for n in names if ok[n]})
         return ok
 
+    def carry(self, name: str, T_world_carrier=None) -> None:
+        """Say that `name` is now held by something whose world pose the caller knows (the hand:
+        the arm's encoders through its nominal model): each frame starts from the last pose moved
+        by the carrier's motion since then. Directions the image does not fix (a round peg's
+        slide along its axis under the palm) then follow the hand. None: it is free again."""
+        if name not in self._state:
+            raise PerceptionError(f"{name!r} is not being tracked; tracking {list(self._state)}")
+        s = self._state[name]
+        s.carrier = T_world_carrier
+        s.T_world_carrier = None if T_world_carrier is None else np.asarray(T_world_carrier(), dtype=float)
+
     def _on_initialized(self, names: list[str]) -> None:
         """Hook for subclasses (e.g. to reset per-object caches)."""
 
@@ -137,7 +150,15 @@ class Tracker(ABC):
         active = [n for n, s in self._state.items() if not s.lost]
         if not active:
             return
-        results = self._track(frame, {n: self._predict(self._state[n], frame.time_s) for n in active})
+        carried = {}
+        for n in active:
+            s = self._state[n]
+            if s.carrier is not None:
+                F = np.asarray(s.carrier(), dtype=float)
+                carried[n] = self._T_cam_world @ F @ inv(s.T_world_carrier) @ self.T_world_cam @ s.T_cam_obj
+                s.T_world_carrier = F
+        results = self._track(frame, {n: carried[n] if n in carried else self._predict(self._state[n], frame.time_s)
+                                      for n in active})
         for name, (T_cam_obj, confidence, ok) in results.items():
             s = self._state[name]
             dt = frame.time_s - s.time_s
@@ -153,7 +174,10 @@ class Tracker(ABC):
                 s.T_cam_obj = T_cam_obj
                 s.bad_frames = 0
             else:
-                # Keep the last trusted pose; a few bad frames in a row (occlusion) mean lost.
+                # Keep the last trusted pose (a carried one moves with its carrier); a few bad
+                # frames in a row (occlusion) mean lost.
+                if name in carried:
+                    s.T_cam_obj = carried[name]
                 s.bad_frames += 1
                 if s.bad_frames >= self.lost_after_frames:
                     s.lost = True
