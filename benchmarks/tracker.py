@@ -35,14 +35,11 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time per sequence")
     ap.add_argument("--pegs", default=",".join(TRAINING_PEGS))
     ap.add_argument("--no-unseen", action="store_true")
-    ap.add_argument("--iterations", type=int, default=2)
+    ap.add_argument("--iterations", type=int, default=2, help="network steps of the network-only variant")
     args = ap.parse_args()
-    trackers = {"learned": LearnedTracker, "learned_icp_polish": LearnedTracker,
-                "learned_translation_icp": LearnedTracker, "icp": ICPTracker}
-    kwargs = {"learned": {"iterations": args.iterations},
-              "learned_icp_polish": {"iterations": args.iterations, "icp_polish": True},
-              "learned_translation_icp": {"iterations": args.iterations, "icp_polish": True,
-                                          "network_rotation": False}}
+    trackers = {"learned": LearnedTracker, "learned_network_only": LearnedTracker, "icp": ICPTracker}
+    kwargs = {"learned": {}, "learned_network_only": {"iterations": args.iterations, "icp_polish": False},
+              "icp": {}}
     result = {"sequences": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
     seconds = {t: 0.0 for t in trackers}
     frames = {t: 0 for t in trackers}
@@ -75,7 +72,7 @@ def main() -> None:
     result["rate_hz"] = {f"{t}_peg_and_hole": round(frames[t] / max(seconds[t], 1e-9), 1) for t in trackers}
     manifest = pathlib.Path(DEFAULT_WEIGHTS).with_name("manifest.json")
     result["settings"] = {
-        "duration_s": args.duration, "frame_rate_hz": 30.0, "learned_iterations": args.iterations,
+        "duration_s": args.duration, "frame_rate_hz": 30.0, "network_only_iterations": args.iterations,
         "shortened": args.duration < 20.0,
         "rotation_error": "modulo the shape's rotational symmetry (circles: tilt of z only)",
         "auc": "ADD and ADD-S AUC over thresholds 0-10 cm, percent",
@@ -83,12 +80,15 @@ def main() -> None:
         "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
                 "the trackers run one after the other in one process on the 2-core machine",
         "start": "both trackers start from the initial pose estimate at t=0 (object on the table)",
-        "trackers": {"learned": "network only (default LearnedTracker)",
-                     "learned_icp_polish": "network + gated point-to-plane ICP polish (kept only if the depth "
-                                           "agrees better at 2 mm and the pose moved under 8 mm / 6 deg since the previous frame)",
-                     "learned_translation_icp": "the network's translation only, then the same gated ICP polish "
-                                                "(rotation from ICP)",
+        "trackers": {"learned": "the default LearnedTracker: one network step, then a gated point-to-plane ICP "
+                                "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
+                                "8 mm / 6 deg since the previous frame)",
+                     "learned_network_only": f"the network alone, {args.iterations} refinement steps",
                      "icp": "depth-only point-to-plane ICP baseline (point-to-point fallback when it diverges)"},
+        "priors": "the hole is declared static (each frame nudges its pose by 5 %); the scripted hand is not "
+                  "an arm, so the carried peg gets no carrier prior (the trials give it the hand's motion); "
+                  "poorly constrained ICP directions stay at the prediction; each object's ICP leaves out "
+                  "the points the other object's model explains",
         "weights_manifest": json.loads(manifest.read_text()) if manifest.exists() else None,
     }
     result["wall_seconds"] = round(time.time() - t_all, 1)

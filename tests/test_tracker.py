@@ -39,10 +39,8 @@ def test_training_models_exclude_the_unseen_hexagon():
     assert len(hexagon_profile().vertices) == 6
 
 
-@needs_weights
-@pytest.mark.xfail(strict=False, reason="the shipped network (44 min of CPU training) has not learned rotation: "
-                   "3.4 mm / 4.1 deg on a static peg started 4 mm / 4 deg off (issue 4 target: 1.5 mm / 1.5 deg)")
-def test_learned_tracker_holds_a_static_peg_and_hole():
+def _hold_static(network_only: bool):
+    """Errors (m, rad) per object after 0.5 s on a static peg and hole, started 4 mm / 4 deg off."""
     from tightfit.perception.learned import LearnedTracker
     from tightfit.perception.se3 import make_T, pose_error, so3_exp
     from tightfit.sim.tracking_models import workcell_models
@@ -52,18 +50,34 @@ def test_learned_tracker_holds_a_static_peg_and_hole():
     try:
         peg, hole = workcell_models("large_circle")
         gt = wc.ground_truth()
-        # Start 4 mm / 4 deg off: the tracker must pull both objects in.
         off = make_T(so3_exp(np.radians([3.0, -2.0, 2.0])), [0.003, -0.002, 0.0])
-        tr = LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole])
+        kw = {"icp_polish": False, "iterations": 2} if network_only else {}
+        tr = LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], **kw)
         tr.initialize({"large_circle": gt.T_world_peg() @ off, "large_circle_hole": gt.T_world_hole() @ off})
         tr.spin(0.5)
         poses = tr.get_poses()
+        out = {}
         for m, T in ((peg, gt.T_world_peg()), (hole, gt.T_world_hole())):
-            t, r = pose_error(poses[m.name].T_world_obj, T, list(m.symmetries), m.axis_symmetric)
             assert not poses[m.name].lost
-            assert t < 0.003 and np.degrees(r) < 3.0, (m.name, t, np.degrees(r))
+            out[m.name] = pose_error(poses[m.name].T_world_obj, T, list(m.symmetries), m.axis_symmetric)
+        return out
     finally:
         wc.close()
+
+
+@needs_weights
+def test_learned_tracker_pulls_a_static_peg_and_hole_in():
+    """The default tracker (network + ICP polish) from 4 mm / 4 deg off, to the issue's targets."""
+    for name, (t, r) in _hold_static(network_only=False).items():
+        assert t < 1.5e-3 and np.degrees(r) < 1.5, (name, t, np.degrees(r))
+
+
+@needs_weights
+@pytest.mark.xfail(strict=False, reason="the shipped network (44 min of CPU training) has not learned rotation: "
+                   "3.4 mm / 4.1 deg on a static peg started 4 mm / 4 deg off (issue 4 target: 1.5 mm / 1.5 deg)")
+def test_network_alone_holds_a_static_peg_and_hole():
+    for name, (t, r) in _hold_static(network_only=True).items():
+        assert t < 0.003 and np.degrees(r) < 3.0, (name, t, np.degrees(r))
 
 
 @needs_weights

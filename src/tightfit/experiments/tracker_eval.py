@@ -48,7 +48,8 @@ def init_errors(est: dict, truth: dict, models: dict[str, ObjectModel]) -> dict[
 
 def run_sequence(peg: str | Profile, trackers: dict[str, type], seed: int, duration_s: float = 20.0,
                  tracker_kwargs: dict | None = None) -> tuple[Recording, dict]:
-    """Run one held-out sequence with each tracker class (given the same initial estimate)."""
+    """Run one held-out sequence with each tracker class (given the same initial estimate).
+    Each is told that the hole is static, as in the insertion trials."""
     profile = peg if isinstance(peg, Profile) else None
     cfg = WorkcellConfig(peg=peg if isinstance(peg, str) else "large_circle", profile=profile, seed=seed)
     wc = Workcell(cfg)
@@ -64,7 +65,7 @@ def run_sequence(peg: str | Profile, trackers: dict[str, type], seed: int, durat
     start = {n: r.T_world_obj for n, r in est.items()}
     inst: dict[str, Tracker] = {}
     for tname, cls in trackers.items():
-        tr = cls(cam, clock, [peg_m, hole_m], **(tracker_kwargs or {}).get(tname, {}))
+        tr = cls(cam, clock, [peg_m, hole_m], static=(hole_m.name,), **(tracker_kwargs or {}).get(tname, {}))
         tr.initialize(start)
         inst[tname] = tr
     rec = Recording(truth={n: [] for n in models}, est={t: {n: [] for n in models} for t in inst},

@@ -83,9 +83,7 @@ def make_tracker(kind: str, wc: Workcell):
     # The hole is fixed to the table (a compliant mount moves it by millimetres at most).
     static = (wc.hole_name,) if wc.config.hole_mount == "rigid" else ()
     if kind == "learned":
-        # The network with its gated ICP polish: the network alone is 5-7 mm and 5-8 deg off on
-        # a carried peg (benchmarks/results/tracker.json), too coarse for 0.25 mm of clearance.
-        tracker = LearnedTracker(cam, wc.robot.clock, models, icp_polish=True, static=static)
+        tracker = LearnedTracker(cam, wc.robot.clock, models, static=static)  # network + ICP polish
     else:
         tracker = ICPTracker(cam, wc.robot.clock, models, static=static)
     tracker.initialize({n: r.T_world_obj for n, r in est.items()})

@@ -44,13 +44,16 @@ class ICPTracker(Tracker):
 
 def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RGBDFrame, K,
              stride: int = 2, tol_m: float = 0.006,
-             others: list[tuple[str, NDArray]] = ()) -> tuple[NDArray, float, float]:
+             others: list[tuple[str, NDArray]] = (), keep_start: bool = False) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
     The model is rendered at T_prev (its visible surface only); observed points inside the
     object's bounding sphere (+2 cm) are registered onto it with a robust (Tukey) loss.
     others: the other tracked objects' (name, camera-frame pose); observed points that their
     models explain are left out (a peg coming down onto its hole must not fit the hole's top).
+    keep_start: T_prev itself competes too, so ICP's answer is kept only where the depth image
+    agrees with it better (the gate of a polish after another estimator); then the returned
+    pose is T_prev itself (the same object) when it won.
     """
     import open3d as o3d
 
@@ -76,7 +79,10 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     source = to_o3d(obs)
     reg = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPlane(
         o3d.pipelines.registration.TukeyLoss(k=0.005)))
-    candidates, best, d_obs = [reg], None, None
+    candidates, best = [reg], None
+    _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
+    if keep_start:
+        best = (T_prev, 0.0, float(depth_agreement(d_model, d_obs, tol_m)[0]))
     if reg.fitness < MIN_FITNESS or _step_too_large(np.asarray(reg.transformation)):
         # Point-to-plane is ill-conditioned where the visible surface is one cylinder side (a
         # round peg under the palm): it slides along the axis and diverges in a frame.
@@ -89,8 +95,6 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         motion = _well_constrained_part(inv(np.asarray(r.transformation)), r, model_pts, normals, c, m.radius_m)
         T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
-        if d_obs is None:
-            _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_new.shape[0])
         agree, _ = depth_agreement(d_new, d_obs, tol_m)
         if best is None or agree > best[2]:
             best = (T_new, float(r.fitness), float(agree))

@@ -26,6 +26,7 @@ from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
+ICP_RENDER_PX = 96  # the ICP polish renders the model at this crop size (finer than the network's 64)
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: an ICP pose that moved more than this since the previous frame (1/30 s) is the gross
 # failure the gate is there for (seen when the fingers close over a peg: ICP turned it by
@@ -38,8 +39,11 @@ class LearnedTracker(Tracker):
     """Tracks several objects with one network for all (the rendered prior carries the object)."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
-                 weights: str | pathlib.Path | None = None, iterations: int = 2, threads: int = 1,
-                 icp_polish: bool = False, network_rotation: bool = True, static: tuple[str, ...] = ()) -> None:
+                 weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
+                 icp_polish: bool = True, network_rotation: bool = True, static: tuple[str, ...] = ()) -> None:
+        """The default is the hybrid: one network step, then the gated ICP polish. The network
+        alone (icp_polish=False; iterations=2 re-renders and refines once more) is 5-7 mm and
+        5-8 deg off on a carried peg (benchmarks/results/tracker.json), too coarse to insert."""
         super().__init__(camera, clock, models, static)
         from tightfit.perception.train import load_network
 
@@ -57,7 +61,7 @@ class LearnedTracker(Tracker):
         self.network_rotation = network_rotation
         self.polish_kept = 0
         self.renderer = PriorRenderer(models)
-        self._icp_renderer = PriorRenderer(models, crop_px=96) if icp_polish else None
+        self._icp_renderer = PriorRenderer(models, crop_px=ICP_RENDER_PX) if icp_polish else None
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
         K = self.camera.intrinsics
@@ -97,16 +101,13 @@ class LearnedTracker(Tracker):
                 # Gate (DESIGN.md): ICP is precise when it converges and gross when it does not,
                 # so keep its answer only if the depth agrees better at a tight tolerance.
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
-                T_icp, _, agree_icp = icp_step(self._icp_renderer, self.models[name], T, frame, K,
-                                               tol_m=POLISH_TOL_M, others=others)
-                _, d_check, _ = self._icp_renderer.render(name, T, K, win)
-                _, o_check = crop_observed(frame.rgb, frame.depth_m, win, n=d_check.shape[0])
-                agree_net, _ = depth_agreement(d_check, o_check, POLISH_TOL_M)
+                T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
+                                       tol_m=POLISH_TOL_M, others=others, keep_start=True)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 dt_icp, dw_icp = delta_between(T_cam_prev[name], T_icp, self.models[name].centre)
                 small = np.linalg.norm(dt_icp) < POLISH_MAX_STEP_M and np.linalg.norm(dw_icp) < POLISH_MAX_STEP_RAD
-                if small and agree_icp > agree_net:
+                if small and T_icp is not T:
                     T = T_icp
                     self.polish_kept += 1
             out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
