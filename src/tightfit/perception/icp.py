@@ -70,6 +70,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     c = transform(T_prev, m.centre[None])[0]
     if len(obs):
         obs = obs[np.linalg.norm(obs - c, axis=1) < m.radius_m + 0.02]
+        obs = obs[_in_silhouette(obs, d_model > 0, win, K)]
         obs = _drop_explained_by(obs, others, renderer, m, c, win, K)
     if len(model_pts) < 30 or len(obs) < 30:
         return T_prev, 0.0, 0.0
@@ -133,6 +134,28 @@ def _well_constrained_part(motion: NDArray, reg, model_pts: NDArray, normals: ND
 OTHER_OBJECT_TOL_M = 0.004  # choice: depth noise at ~0.7 m plus the other object's tracking error
 
 
+SILHOUETTE_MARGIN_PX = 4  # choice: crop pixels (~5 mm at the workcell's range) the object may move in a frame
+
+
+def _crop_pixels(pts: NDArray, win: CropWindow, K, n: int) -> tuple[NDArray, NDArray]:
+    """Row and column of each camera-frame point in an n x n render of the window (clipped)."""
+    half = win.side_px / 2
+    iu = ((K.fx * pts[:, 0] / pts[:, 2] + K.cx - (win.u - half)) / win.side_px * n).astype(np.int64)
+    iv = ((K.fy * pts[:, 1] / pts[:, 2] + K.cy - (win.v - half)) / win.side_px * n).astype(np.int64)
+    return np.clip(iv, 0, n - 1), np.clip(iu, 0, n - 1)
+
+
+def _in_silhouette(obs: NDArray, mask: NDArray, win: CropWindow, K) -> NDArray:
+    """Which observed points fall on the model's rendered silhouette, grown by a margin: the
+    fingers around a held peg and the table beside it are not the object and must not be fitted."""
+    from scipy.ndimage import binary_dilation
+
+    if not len(obs):
+        return np.zeros(0, dtype=bool)
+    grown = binary_dilation(mask, iterations=SILHOUETTE_MARGIN_PX)
+    return grown[_crop_pixels(obs, win, K, mask.shape[0])]
+
+
 def _drop_explained_by(obs: NDArray, others, renderer: PriorRenderer, m: ObjectModel, centre: NDArray,
                        win: CropWindow, K) -> NDArray:
     """obs without the points that lie on another tracked object's model surface (rendered at its
@@ -147,10 +170,7 @@ def _drop_explained_by(obs: NDArray, others, renderer: PriorRenderer, m: ObjectM
         d_other = d if d_other is None else np.where((d > 0) & ((d_other == 0) | (d < d_other)), d, d_other)
     if d_other is None or not len(obs):
         return obs
-    half = win.side_px / 2
-    iu = ((K.fx * obs[:, 0] / obs[:, 2] + K.cx - (win.u - half)) / win.side_px * n).astype(np.int64)
-    iv = ((K.fy * obs[:, 1] / obs[:, 2] + K.cy - (win.v - half)) / win.side_px * n).astype(np.int64)
-    d = d_other[np.clip(iv, 0, n - 1), np.clip(iu, 0, n - 1)]
+    d = d_other[_crop_pixels(obs, win, K, n)]
     return obs[~((d > 0) & (np.abs(obs[:, 2] - d) < OTHER_OBJECT_TOL_M))]
 
 

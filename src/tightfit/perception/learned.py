@@ -40,10 +40,16 @@ class LearnedTracker(Tracker):
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
-                 icp_polish: bool = True, network_rotation: bool = True, static: tuple[str, ...] = ()) -> None:
-        """The default is the hybrid: one network step, then the gated ICP polish. The network
-        alone (icp_polish=False; iterations=2 re-renders and refines once more) is 5-7 mm and
-        5-8 deg off on a carried peg (benchmarks/results/tracker.json), too coarse to insert."""
+                 icp_polish: bool = True, network_rotation: bool | None = None,
+                 static: tuple[str, ...] = ()) -> None:
+        """The default is the hybrid: one network step for the translation, then the gated ICP
+        polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
+        more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
+        coarse to insert. network_rotation (default: only without the polish) applies the
+        network's rotation too: the shipped weights have not learned it, and its noise, added
+        every frame, tilted a carried peg's estimate by 8 deg that the step-bounded polish could
+        not take back (large circle, seed 0)."""
+        network_rotation = (not icp_polish) if network_rotation is None else network_rotation
         super().__init__(camera, clock, models, static)
         from tightfit.perception.train import load_network
 
