@@ -88,23 +88,29 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=12)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--plot", action="store_true", help="only redraw insertion.png from insertion.json")
+    ap.add_argument("--summarise", action="store_true",
+                    help="only summarise the trials already in insertion_trials.jsonl (a run cut short)")
     args = ap.parse_args()
     trackers = args.trackers.split(",")
     if args.plot:
         result = json.loads((RESULTS / "insertion.json").read_text())
         print(f"wrote {plot_table(result, [t for t in trackers if t in result], RESULTS / 'insertion.png')}")
         return
-    jobs = [{"tracker": t, "task": task, "seed": s, "clearance_m": 0.25e-3}
-            for t in trackers for task in TASKS for s in range(args.seeds)]
-    jobs += [{"tracker": trackers[0], "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in range(args.seeds)]
-    jobs += [{"tracker": trackers[0], "task": "large_circle", "seed": s, "clearance_m": 0.1e-3} for s in range(args.seeds)]
+    # Seed by seed across the pegs, so that a run cut short still covers every peg.
+    jobs = []
+    for k, t in enumerate(trackers):
+        jobs += [{"tracker": t, "task": task, "seed": s, "clearance_m": 0.25e-3}
+                 for s in range(args.seeds) for task in TASKS]
+        if k == 0:
+            jobs += [{"tracker": t, "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in range(args.seeds)]
+            jobs += [{"tracker": t, "task": "large_circle", "seed": s, "clearance_m": 0.1e-3} for s in range(args.seeds)]
     done = {}
     if TRIALS_FILE.exists():
         for line in TRIALS_FILE.read_text().splitlines():
             if line.strip():
                 r = json.loads(line)
                 done[_key(r)] = r
-    todo = [j for j in jobs if _key(j) not in done]
+    todo = [] if args.summarise else [j for j in jobs if _key(j) not in done]
     print(f"{len(jobs)} trials, {len(done)} already done, {len(todo)} to run", flush=True)
     t0 = time.perf_counter()
     TRIALS_FILE.parent.mkdir(parents=True, exist_ok=True)
@@ -115,8 +121,9 @@ def main() -> None:
             done[_key(r)] = r
             print(f"[{k}/{len(todo)}] {r['tracker']} {r['task']} seed {r['seed']}: "
                   f"{'OK' if r['success'] else r['reason']} ({r['total_s']:.0f} s sim, {r['wall_s']:.0f} s wall)", flush=True)
-    rows = [done[_key(j)] for j in jobs]
+    rows = [done[_key(j)] for j in jobs if _key(j) in done]
     result = {"trials_per_object": args.seeds, "paper": PAPER,
+              "complete": len(rows) == len(jobs), "trials_done": len(rows), "trials_planned": len(jobs),
               "wall_s_this_run": round(time.perf_counter() - t0, 1),
               "wall_s_sum_of_trials": round(sum(r["wall_s"] for r in rows), 1)}
     for t in trackers:

@@ -85,7 +85,7 @@ def main() -> None:
                                 "8 mm / 6 deg since the previous frame)",
                      "learned_network_only": f"the network alone, {args.iterations} refinement steps",
                      "icp": "depth-only point-to-plane ICP baseline (point-to-point fallback when it diverges)"},
-        "priors": "the hole is declared static (each frame nudges its pose by 5 %); the scripted hand is not "
+        "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); the scripted hand is not "
                   "an arm, so the carried peg gets no carrier prior (the trials give it the hand's motion); "
                   "poorly constrained ICP directions stay at the prediction; each object's ICP leaves out "
                   "the points the other object's model explains",

@@ -225,7 +225,7 @@ def test_a_static_object_is_only_nudged_by_each_frame(pear_models):
     tr.initialize({"pear_hole": make_T(np.eye(3), [0.0, 0.0, 0.7])})
     tr.spin(1 / 30)
     assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01 * tr.static_gain)
-    tr.spin(3.0)  # a lasting change is followed within seconds
+    tr.spin(6.0)  # a lasting change is followed within seconds
     assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01, abs=1e-4)
     with pytest.raises(PerceptionError, match="static objects"):
         Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("peg",))
@@ -346,3 +346,26 @@ def test_icp_leaves_out_points_of_the_other_tracked_object(seed):
         assert not p["triangle"].lost
     finally:
         wc.close()
+
+
+def test_icp_keeps_the_unconstrained_slide_of_a_cylinder_at_the_prediction():
+    """Seen from the side, a cylinder's surface fixes every motion but the slide along (and the
+    turn about) its axis: that part of an ICP answer is noise and is dropped."""
+    from types import SimpleNamespace
+
+    from tightfit.perception.icp import _well_constrained_part
+
+    a, z = np.meshgrid(np.linspace(-1.2, 1.2, 30), np.linspace(0.0, 0.07, 30))
+    r = 0.02  # axis along camera y, 0.6 m away; the visible half faces the camera (-z)
+    pts = np.column_stack([r * np.sin(a).ravel(), z.ravel(), 0.6 - r * np.cos(a).ravel()])
+    normals = np.column_stack([np.sin(a).ravel(), np.zeros(a.size), -np.cos(a).ravel()])
+    centre = np.array([0.0, 0.035, 0.6])
+    reg = SimpleNamespace(correspondence_set=np.column_stack([np.arange(len(pts))] * 2))
+    motion = make_T(np.eye(3), [0.001, 0.004, 0.0005])  # 4 mm along the axis: not observable
+    out = _well_constrained_part(motion, reg, pts, normals, centre, 0.04)
+    assert np.allclose(out[:3, 3], [0.001, 0.0, 0.0005], atol=1e-6)
+    assert np.allclose(out[:3, :3], np.eye(3), atol=1e-9)
+    box = np.vstack([normals, [[0.0, 1.0, 0.0]] * 50])  # add a face across the axis: all observable
+    pts_box = np.vstack([pts, np.column_stack([np.linspace(-0.01, 0.01, 50), np.full(50, 0.07), np.full(50, 0.59)])])
+    reg_box = SimpleNamespace(correspondence_set=np.column_stack([np.arange(len(pts_box))] * 2))
+    assert np.allclose(_well_constrained_part(motion, reg_box, pts_box, box, centre, 0.04), motion)

@@ -166,7 +166,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     max_hover_s in all); a peg that has entered but tilts past backout_tilt or stops going in
     for stall_s is pulled back to the rim, straightened and tried again; the hand pulls only as
     far as the peg follows (a jammed peg that stays put would slide out of the fingers).
-    Once the peg has entered, the hole walls align it: the hand stops servoing its tilt unless
+    Once the peg has entered, the hole walls align it: the arm stops centring it and the hand
+    stops servoing its tilt unless
     upright_when_entered (a tracker's degree of tilt error, servoed to, wedges it at 0.25 mm).
     Ends when the tracker sees the peg within seated_tol of full depth (True) or on timeout.
     """
@@ -232,7 +233,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             w_palm = ctx.R_world_palm().T @ tilt_error(T_peg[:3, 2], T_hole[:3, 2])
             base = np.clip(base + ctx.policy.predict(upright_gain_per_s * w_palm[:2]) * action_s, lo, hi)
         e_world = T_hole[:3, :2] @ T_hole_peg[:2, 3]
-        step_xy = -centring_gain * e_world[:2]
+        # Inside the hole the walls hold it centred: steps on a noisy xy reading would only push
+        # the peg sideways against them, and a sideways push on the hand tilts it into a wedge.
+        step_xy = -centring_gain * e_world[:2] * float(not entered or backing_out)
         n = np.linalg.norm(step_xy)
         if n > max_centring_step_m:
             step_xy *= max_centring_step_m / n

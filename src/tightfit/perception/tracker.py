@@ -147,7 +147,10 @@ class Tracker(ABC):
         return out
 
     def _process(self, frame: RGBDFrame) -> None:
-        active = [n for n, s in self._state.items() if not s.lost]
+        # Static objects are refined on every static_every-th frame only (their pose holds
+        # between): it halves the work of a peg-and-hole tracker.
+        refine_static = self.frames_processed % self.static_every == 0
+        active = [n for n, s in self._state.items() if not s.lost and (refine_static or n not in self.static)]
         if not active:
             return
         carried = {}
@@ -182,7 +185,8 @@ class Tracker(ABC):
                 if s.bad_frames >= self.lost_after_frames:
                     s.lost = True
 
-    static_gain = 0.05  # choice: a static object's pose averages its last ~20 frames (0.7 s)
+    static_gain = 0.15  # choice: a static object's pose averages its last ~7 refinements (1.2 s)
+    static_every = 5  # choice: refine static objects at 6 Hz
     lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
     # choice: fraction of the last frame-to-frame translation carried into the next frame's
     # starting pose (a damped constant-velocity prior): a carried peg moves up to ~2 mm a frame
