@@ -1,7 +1,10 @@
 """What the controller needs from a tracker: world poses of named objects, or 'lost'.
 
 Any tracker of tightfit.perception (learned, ICP, noisy) or the oracle of tightfit.sim fits:
-get_poses() returns {name: ObjectPose}.
+get_poses() returns {name: ObjectPose}. A tracker that also has `carry(name, pose_fn)` is told
+when the peg is in the hand (Algorithm 1 passes the flange pose from encoders + nominal model).
+The tracker must see every camera frame, not only those at which the controller asks: on the
+robot it runs in its own loop; in the simulator `experiments.trial.track_every_frame` does it.
 """
 from __future__ import annotations
 

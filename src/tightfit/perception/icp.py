@@ -37,14 +37,15 @@ class ICPTracker(Tracker):
         for name, T_prev in T_cam_prev.items():
             others = [(n, T) for n, T in T_cam_prev.items() if n != name]
             T_new, fitness, agree = icp_step(self.renderer, self.models[name], T_prev, frame, K, self.stride,
-                                             others=others)
+                                             others=others, remap_degenerate=self.is_carried(name))
             out[name] = (T_new, agree, bool(fitness >= MIN_FITNESS and agree >= MIN_AGREEMENT))
         return out
 
 
 def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RGBDFrame, K,
              stride: int = 2, tol_m: float = 0.006,
-             others: list[tuple[str, NDArray]] = (), keep_start: bool = False) -> tuple[NDArray, float, float]:
+             others: list[tuple[str, NDArray]] = (), keep_start: bool = False,
+             remap_degenerate: bool = False) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
     The model is rendered at T_prev (its visible surface only); observed points inside the
@@ -54,6 +55,11 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     keep_start: T_prev itself competes too, so ICP's answer is kept only where the depth image
     agrees with it better (the gate of a polish after another estimator); then the returned
     pose is T_prev itself (the same object) when it won.
+    remap_degenerate: keep the motion directions the visible surface does not constrain at
+    T_prev (worth it only where T_prev is an informed prediction, e.g. from a carrier: a prism
+    seen on two faces does not constrain its slide along their common edge either, and without
+    a prediction ICP's edge effects track that slide better than a frozen guess; measured on
+    the triangle, 1.6 -> 9.7 mm).
     """
     import open3d as o3d
 
@@ -93,7 +99,9 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     normals = np.asarray(target.normals)
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
-        motion = _well_constrained_part(inv(np.asarray(r.transformation)), r, model_pts, normals, c, m.radius_m)
+        motion = inv(np.asarray(r.transformation))
+        if remap_degenerate:
+            motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m)
         T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
         agree, _ = depth_agreement(d_new, d_obs, tol_m)

@@ -108,7 +108,8 @@ class LearnedTracker(Tracker):
                 # so keep its answer only if the depth agrees better at a tight tolerance.
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
                 T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
-                                       tol_m=POLISH_TOL_M, others=others, keep_start=True)
+                                       tol_m=POLISH_TOL_M, others=others, keep_start=True,
+                                       remap_degenerate=self.is_carried(name))
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 dt_icp, dw_icp = delta_between(T_cam_prev[name], T_icp, self.models[name].centre)

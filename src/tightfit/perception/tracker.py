@@ -108,6 +108,10 @@ class Tracker(ABC):
         s.carrier = T_world_carrier
         s.T_world_carrier = None if T_world_carrier is None else np.asarray(T_world_carrier(), dtype=float)
 
+    def is_carried(self, name: str) -> bool:
+        s = self._state.get(name)
+        return s is not None and s.carrier is not None
+
     def _on_initialized(self, names: list[str]) -> None:
         """Hook for subclasses (e.g. to reset per-object caches)."""
 
