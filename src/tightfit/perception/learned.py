@@ -46,9 +46,9 @@ class LearnedTracker(Tracker):
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
         coarse to insert. network_rotation (default: only without the polish) applies the
-        network's rotation too: the shipped weights have not learned it, and its noise, added
-        every frame, tilted a carried peg's estimate by 8 deg that the step-bounded polish could
-        not take back (large circle, seed 0)."""
+        network's rotation too: the shipped weights have not learned it (its output correlates
+        0.02-0.05 with the true rotation), so with the polish it would only add noise for ICP to
+        undo every frame."""
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation
         super().__init__(camera, clock, models, static)
         from tightfit.perception.train import load_network
