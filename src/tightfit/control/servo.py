@@ -167,8 +167,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     for stall_s is pulled back to the rim, straightened and tried again; the hand pulls only as
     far as the peg follows (a jammed peg that stays put would slide out of the fingers).
     Once the peg has entered, the hole walls align it: the arm stops centring it and the hand
-    stops servoing its tilt unless
-    upright_when_entered (a tracker's degree of tilt error, servoed to, wedges it at 0.25 mm).
+    stops servoing its tilt unless upright_when_entered (a tracker's degree of tilt error,
+    servoed to, wedges it at 0.25 mm).
     Ends when the tracker sees the peg within seated_tol of full depth (True) or on timeout.
     """
     t0 = ctx.clock.now()

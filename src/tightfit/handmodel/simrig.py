@@ -1,8 +1,8 @@
 """A small standalone MuJoCo rig for checking the hand model against the simulated hand.
 
 A table, one peg standing on it, and the hand palm down on a wrist carriage driven by three stiff
-slide-joint servos (tests/test_hand.py builds its rig on this one). Ground truth (fingertip positions, peg pose) is read only by evaluation code:
-the learned model g never sees it.
+slide-joint servos (tests/test_hand.py builds its rig on this one). Ground truth (fingertip
+positions, peg pose) is read only by evaluation code: the learned model g never sees it.
 """
 from __future__ import annotations
 

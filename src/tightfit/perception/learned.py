@@ -62,8 +62,6 @@ class LearnedTracker(Tracker):
         self.net = load_network(path)
         self.iterations = iterations
         self.icp_polish = icp_polish
-        # False: keep only the network's translation and leave the rotation to the ICP polish
-        # (for weights whose rotation head has not learned yet: its bias would accumulate).
         self.network_rotation = network_rotation
         self.polish_kept = 0
         self.renderer = PriorRenderer(models)

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tightfit.perception.models import ObjectModel, PerceptionError
-from tightfit.perception.se3 import inv
+from tightfit.perception.se3 import inv, make_T, so3_exp, so3_log
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 
@@ -47,9 +47,9 @@ class Tracker(ABC):
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
                  static: tuple[str, ...] = ()) -> None:
-        """static: objects known to stay where they are (a hole fixed to the table): each frame's
-        estimate only nudges their pose (static_gain), so a peg working in the hole beside them,
-        or a hand over them, cannot drag them along."""
+        """static: objects known to stay where they are (a hole fixed to the table): refined every
+        static_every-th frame, each estimate only nudging their pose (static_gain), so a peg
+        working in the hole beside them, or a hand over them, cannot drag them along."""
         if not models:
             raise PerceptionError("a tracker needs at least one object model")
         unknown = set(static) - {m.name for m in models}
@@ -120,13 +120,17 @@ class Tracker(ABC):
         """Process the newest camera frame if it is new; True if one was processed."""
         if not self._state:
             raise PerceptionError("tracker not initialised: call initialize() or reinitialize() first")
-        frame = self.camera.latest_frame()
+        frame = self._latest_frame()
         if self._last_frame_time_s is not None and frame.time_s <= self._last_frame_time_s:
             return False
         self._last_frame_time_s = frame.time_s
         self._process(frame)
         self.frames_processed += 1
         return True
+
+    def _latest_frame(self) -> RGBDFrame:
+        """The newest camera frame (a tracker that needs no image may skip rendering it)."""
+        return self.camera.latest_frame()
 
     def spin(self, duration_s: float) -> None:
         """Let duration_s of clock time pass, tracking every camera frame on the way."""
@@ -212,8 +216,6 @@ class Tracker(ABC):
 
 def _blend(T_old: NDArray, T_new: NDArray, gain: float) -> NDArray[np.float64]:
     """T_old moved the fraction gain of the way to T_new (rotation along the geodesic)."""
-    from tightfit.perception.se3 import make_T, so3_exp, so3_log
-
     R = T_old[:3, :3] @ so3_exp(gain * so3_log(T_old[:3, :3].T @ T_new[:3, :3]))
     return make_T(R, T_old[:3, 3] + gain * (T_new[:3, 3] - T_old[:3, 3]))
 

@@ -26,17 +26,11 @@ class OracleTracker(Tracker):
         self._names = {peg.name: self._gt.T_world_peg, hole.name: self._gt.T_world_hole}
         self.initialize({n: f() for n, f in self._names.items()})
 
-    def update(self) -> bool:
-        """As Tracker.update, at the camera's frame times, without rendering a camera frame
-        (ground truth needs no image; rendering every frame would triple a trial's wall time)."""
+    def _latest_frame(self) -> RGBDFrame:
+        """The current frame time without an image: ground truth needs none, and rendering every
+        frame would triple a trial's wall time."""
         rate = self.camera.frame_rate_hz
-        t = math.floor(self.clock.now() * rate + 1e-6) / rate
-        if self._last_frame_time_s is not None and t <= self._last_frame_time_s:
-            return False
-        self._last_frame_time_s = t
-        self._process(RGBDFrame(rgb=None, depth_m=None, time_s=t))
-        self.frames_processed += 1
-        return True
+        return RGBDFrame(rgb=None, depth_m=None, time_s=math.floor(self.clock.now() * rate + 1e-6) / rate)
 
     def _track(self, frame, T_cam_prev):
         return {n: (self._T_cam_world @ self._names[n](), 1.0, True) for n in T_cam_prev}
