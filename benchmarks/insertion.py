@@ -114,21 +114,36 @@ def main() -> None:
     print(f"{len(jobs)} trials, {len(done)} already done, {len(todo)} to run", flush=True)
     t0 = time.perf_counter()
     TRIALS_FILE.parent.mkdir(parents=True, exist_ok=True)
-    with mp.get_context("spawn").Pool(args.workers) as pool, TRIALS_FILE.open("a") as f:
-        for k, r in enumerate(pool.imap_unordered(_run, todo), 1):
-            f.write(json.dumps(r) + "\n")
-            f.flush()
-            done[_key(r)] = r
-            print(f"[{k}/{len(todo)}] {r['tracker']} {r['task']} seed {r['seed']}: "
-                  f"{'OK' if r['success'] else r['reason']} ({r['total_s']:.0f} s sim, {r['wall_s']:.0f} s wall)", flush=True)
+    elapsed = {}  # wall clock per tracker, for the trials of it that this run did
+    # One trial per worker process (maxtasksperchild=1): OMPL's random generator is process-wide,
+    # so a long-lived worker would plan differently from `tightfit run` with the same seed.
+    with mp.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool, TRIALS_FILE.open("a") as f:
+        k = 0
+        for t in trackers:
+            batch, t_start = [j for j in todo if j["tracker"] == t], time.perf_counter()
+            for r in pool.imap_unordered(_run, batch):
+                k += 1
+                f.write(json.dumps(r) + "\n")
+                f.flush()
+                done[_key(r)] = r
+                print(f"[{k}/{len(todo)}] {r['tracker']} {r['task']} seed {r['seed']}: "
+                      f"{'OK' if r['success'] else r['reason']} ({r['total_s']:.0f} s sim, {r['wall_s']:.0f} s wall)",
+                      flush=True)
+            if batch:
+                elapsed[t] = {"trials": len(batch), "wall_s": round(time.perf_counter() - t_start, 1)}
     rows = [done[_key(j)] for j in jobs if _key(j) in done]
     result = {"trials_per_object": args.seeds, "paper": PAPER,
               "complete": len(rows) == len(jobs), "trials_done": len(rows), "trials_planned": len(jobs),
               "wall_s_this_run": round(time.perf_counter() - t0, 1),
-              "wall_s_sum_of_trials": round(sum(r["wall_s"] for r in rows), 1)}
+              "wall_s_sum_of_trials": round(sum(r["wall_s"] for r in rows), 1),
+              "workers": args.workers, "wall_clock_by_tracker_this_run": elapsed}
     for t in trackers:
-        result[t] = summarise([r for r in rows if r["tracker"] == t and r["task"] in TASKS
-                               and r["clearance_m"] == 0.25e-3])
+        main_rows = [r for r in rows if r["tracker"] == t and r["task"] in TASKS and r["clearance_m"] == 0.25e-3]
+        result[t] = summarise(main_rows)
+        # The 60-trial wall-time target, from the trials' own wall times spread over the workers
+        # (the clock of this run also holds the other trackers' trials and any resumed ones).
+        result.setdefault("wall_min_of_the_trials_on_workers", {})[t] = round(
+            sum(r["wall_s"] for r in main_rows) / args.workers / 60, 1)
     hexa = [r for r in rows if r["task"] == "hexagon"]
     result["user_outline"] = {"name": "hexagon", "tracker": trackers[0], "success": sum(r["success"] for r in hexa),
                               "trials": len(hexa)}

@@ -369,3 +369,28 @@ def test_icp_keeps_the_unconstrained_slide_of_a_cylinder_at_the_prediction():
     pts_box = np.vstack([pts, np.column_stack([np.linspace(-0.01, 0.01, 50), np.full(50, 0.07), np.full(50, 0.59)])])
     reg_box = SimpleNamespace(correspondence_set=np.column_stack([np.arange(len(pts_box))] * 2))
     assert np.allclose(_well_constrained_part(motion, reg_box, pts_box, box, centre, 0.04), motion)
+
+
+def test_icp_starts_from_the_rival_the_depth_image_agrees_with():
+    """A network's answer 25 mm off (beyond ICP's reach) beside a good prediction: ICP must start
+    from the prediction, and without that rival it cannot recover."""
+    from tightfit.perception.icp import icp_step
+    from tightfit.perception.render import PriorRenderer
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="pear", seed=0))
+    try:
+        models = list(workcell_models("pear"))
+        cam = wc.robot.camera
+        T_true = inv(cam.T_world_cam) @ wc.ground_truth().T_world_peg()
+        far, near = T_true.copy(), T_true.copy()
+        far[:3, 3] += [0.025, 0.0, 0.0]
+        near[:3, 3] += [0.0, 0.001, 0.001]
+        renderer, frame = PriorRenderer(models, crop_px=96), cam.latest_frame()
+        T, _, _ = icp_step(renderer, models[0], far, frame, cam.intrinsics, keep_start=True, rivals=[near])
+        assert np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 1.5e-3
+        T_alone, _, _ = icp_step(renderer, models[0], far, frame, cam.intrinsics, keep_start=True)
+        assert np.linalg.norm(T_alone[:3, 3] - T_true[:3, 3]) > 0.01
+    finally:
+        wc.close()

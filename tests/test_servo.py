@@ -11,7 +11,7 @@ import pytest
 
 from tightfit.control.cartesian import CartesianArm
 from tightfit.control.hand_policy import PatternPolicy
-from tightfit.control.servo import ServoContext, rotation_servo, spiral_insertion, translation_servo
+from tightfit.control.servo import PegDropped, ServoContext, rotation_servo, spiral_insertion, translation_servo
 from tightfit.control.tracking import ObjectPose, TrackerLost
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
@@ -196,6 +196,33 @@ def test_spiral_hovers_over_a_noisy_reading_only_for_max_hover_s(max_hover_s) ->
         assert not seated and depth > 0.025  # it never pushed into the hole
     else:
         assert seated and depth < 0.001
+
+
+def test_spiral_calls_a_peg_low_beside_the_hole_dropped_but_not_a_one_frame_glitch() -> None:
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] + [0.03, 0.0, 0.005]  # low, 3 cm aside
+    with pytest.raises(PegDropped, match="30 mm from the hole axis"):
+        spiral_insertion(_ctx(world), 0.001, timeout_s=5, amplitude_rad=0.0, period_s=2, descend_m_s=0.004)
+    assert world.clock.now() >= 0.5  # decided on a reading that held, not on the first one
+
+    # Over the rim, with one glitched reading 3 cm aside and far too low: the spiral goes on.
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]
+    calls, clean = [0], world.get_poses
+
+    def glitchy():
+        calls[0] += 1
+        poses = clean()
+        if calls[0] == 5:
+            T = poses["peg"].T_world_obj.copy()
+            T[:3, 3] += [0.03, 0.0, -0.03]
+            poses["peg"] = ObjectPose("peg", T, 1.0, False, world.clock.now())
+        return poses
+
+    world.get_poses = glitchy
+    assert not spiral_insertion(_ctx(world), 0.001, timeout_s=3, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                                max_hover_s=0.0)
+    assert calls[0] > 5
 
 
 def test_spiral_backs_a_tilted_peg_out_of_the_hole() -> None:

@@ -54,6 +54,33 @@ def test_lost_track_ends_the_trial_with_a_reason() -> None:
     assert [name for name, _ in r.phases] == ["grasp"] and r.hand_actions >= 1
 
 
+class _LosesThePegInTheFingers(OracleTracker):
+    """The oracle, but from the first closing of the fingers (5 s) the peg reads lost until the
+    controller asks for it to be detected again."""
+
+    redetected = 0
+
+    def get_poses(self):
+        poses = dict(super().get_poses())
+        if self.clock.now() > 5.0 and not self.redetected:
+            name = next(n for n in poses if not n.endswith("_hole"))
+            poses[name] = dataclasses.replace(poses[name], lost=True, confidence=0.0)
+        return poses
+
+    def reinitialize(self, names=None, estimator=None):
+        self.redetected += 1
+        return super().reinitialize(names, estimator)
+
+
+def test_a_peg_lost_in_the_closing_fingers_is_put_down_and_detected_again() -> None:
+    made = []
+    r = run_trial("large_circle", seed=0, tracker="oracle",
+                  tracker_factory=lambda wc: made.append(_LosesThePegInTheFingers(wc)) or made[0])
+    assert made[0].redetected >= 1
+    assert "align_yaw" in [name for name, _ in r.phases]  # the grasp went on after the loss
+    assert not r.reason.startswith("tracker_lost")
+
+
 def test_same_seed_same_trial() -> None:
     a = run_trial("triangle", seed=1, tracker="oracle")
     b = run_trial("triangle", seed=1, tracker="oracle")

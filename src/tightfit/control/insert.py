@@ -23,7 +23,7 @@ from tightfit.control.servo import (
     spiral_insertion,
     translation_servo,
 )
-from tightfit.control.tracking import PoseTracker, poses_or_raise
+from tightfit.control.tracking import PoseTracker, TrackerLost, poses_or_raise
 from tightfit.geometry.insertion import (
     edge_target,
     manipulation_frame,
@@ -41,6 +41,7 @@ from tightfit.tasks.insertion import InsertionConfig
 HOLE_BLOCK_MARGIN_M = 0.02
 REGRASP_LIFT_M = 0.02
 GRASP_RETRIES = 2  # extra grasps after a miss
+REDETECT_RISE_M = 0.05  # open fingers this far above the grasp are clear of the peg's cluster
 
 
 @dataclass(frozen=True)
@@ -111,39 +112,59 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
 
     # --- grasp along pi_1 and lift -----------------------------------------------------
     log.phase("grasp", clock.now())
-    pi1_world = T_peg0[:3, :2] @ frame.pi_1
-    R_grasp = _down_with_x(pi1_world)
-    top = T_peg0[:3, 3] + T_peg0[:3, 2] * peg.height_m
-    p_grasp = top + np.array([0.0, 0.0, openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m])
-    hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
-    cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
-    cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
     grasp = openhand.grasp_command(d_o, squeeze_rad=config.grasp_squeeze_rad)
-    hand.set_actuators(grasp, 1.0)
-    log.hand_actions += 1
-    clock.sleep(0.3)
+    below_flange = openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m + peg.height_m
+
+    def approach_and_close(T_peg_table: NDArray[np.float64]) -> None:
+        pi1_world = T_peg_table[:3, :2] @ frame.pi_1
+        top = T_peg_table[:3, 3] + T_peg_table[:3, 2] * peg.height_m
+        p_grasp = top + np.array([0.0, 0.0, below_flange - peg.height_m])
+        R_grasp = _down_with_x(pi1_world)
+        hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
+        cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
+        cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
+        hand.set_actuators(grasp, 1.0)
+        log.hand_actions += 1
+        clock.sleep(0.3)
+
+    def release_and_look(rise_m: float) -> bool:
+        """Open the hand, rise clear of the peg and detect it afresh on the table (the fingers
+        around it are what a tracker loses it to). True if the tracker found it."""
+        hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
+        log.hand_actions += 1
+        cart.move_by([0.0, 0.0, rise_m], settle_s=0.3)
+        return _redetect(tracker, peg.peg_name)
+
+    approach_and_close(T_peg0)
     # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
     # see with the tracker where the peg sits relative to where the nominal model says the palm
     # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
     for attempt in range(config.regrasps + GRASP_RETRIES):
-        z_before = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][2, 3]
-        cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
-        T_peg, _ = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
+        try:
+            z_before = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][2, 3]
+            cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
+            T_peg, _ = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
+        except TrackerLost:
+            # Lost while the fingers closed over it: put it down, look again, grasp anew.
+            if not release_and_look(REDETECT_RISE_M):
+                raise
+            approach_and_close(poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0])
+            continue
         lifted = T_peg[2, 3] - z_before > REGRASP_LIFT_M / 2
         if lifted and attempt >= config.regrasps:
             break
-        T_cmd = cart.T_cmd()
-        expected = T_cmd[:3, 3] - np.array([0.0, 0.0, openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m
-                                             + peg.height_m])
+        expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
         # Held: the tracked offset is the arm's error plus the grasp's. Missed: only xy is
         # known, and a miss above the peg is the likely cause, so go 1 cm lower.
         error = T_peg[:3, 3] - expected if lifted else np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
         cart.move_by([0.0, 0.0, -REGRASP_LIFT_M + 0.002], settle_s=0.3)
-        hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
-        log.hand_actions += 1
-        cart.move_by([0.0, 0.0, 0.03])
+        p_held = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][:3, 3]
+        if release_and_look(REDETECT_RISE_M):
+            # Where the peg came to rest, against where it was seen held: the shift on release,
+            # and (both readings share it) any bias the tracker had while the fingers hid it.
+            error[:2] += poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][:2, 3] - p_held[:2]
         cart.move_by([error[0], error[1], 0.0], settle_s=0.3)
-        cart.move_by([0.0, 0.0, -0.03 + error[2]], settle_s=0.5)
+        cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5)
         hand.set_actuators(grasp, 1.0)
         log.hand_actions += 1
         clock.sleep(0.3)
@@ -159,10 +180,15 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             break
         except IKError:
             continue
-    # From here on the peg hangs below the hand: the planner must keep it off the table and hole.
+    # From here on the peg hangs below the hand: the planner must keep it off the table and hole,
+    # where the tracker sees it in the hand (closing fingers can lift a peg by 2-3 cm into the
+    # palm; spheres at a fixed depth then reached below it and put a goal over the hole "in
+    # collision").
+    T_flange_peg = np.linalg.inv(kin.fk(np.asarray(arm.joint_positions(), dtype=float))) @ \
+        poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
     planner.scene.tool_spheres = planner.scene.tool_spheres + [
-        (np.array([0.0, 0.0, z]), peg.profile.max_width_m / 2 + 0.005)
-        for z in np.linspace(0.12, 0.12 + peg.height_m, 4)]
+        ((T_flange_peg @ [0.0, 0.0, z, 1.0])[:3], peg.profile.max_width_m / 2 + 0.005)
+        for z in np.linspace(0.0, peg.height_m, 4)]
     # Match the hole's yaw now, high above everything, while the peg is upright: the hand
     # cannot turn it about the vertical, and a large wrist turn later would sweep it around.
     log.phase("align_yaw", clock.now())
@@ -219,6 +245,14 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                             planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
                             info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o})
+
+
+def _redetect(tracker: PoseTracker, name: str) -> bool:
+    """Detect `name` afresh where it stands (a tracker without re-detection keeps its state)."""
+    reinitialize = getattr(tracker, "reinitialize", None)
+    if reinitialize is None:
+        return True
+    return bool(reinitialize([name]).get(name, False))
 
 
 def _rot_z(a: float) -> NDArray[np.float64]:

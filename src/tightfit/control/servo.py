@@ -154,7 +154,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      max_hover_s: float = np.inf, stall_s: float = 6.0, upright_when_entered: bool = False,
                      yaw_error: Callable[[NDArray, NDArray], float] | None = None,
                      yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5),
-                     max_yaw_turn_rad: float = np.radians(10.0)) -> bool:
+                     max_yaw_turn_rad: float = np.radians(10.0), seated_hold_s: float = 0.5,
+                     inside_xy_m: float = 0.005, inside_tilt_rad: float = np.radians(6.0)) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -169,13 +170,15 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     Once the peg has entered, the hole walls align it: the arm stops centring it and the hand
     stops servoing its tilt unless upright_when_entered (a tracker's degree of tilt error,
     servoed to, wedges it at 0.25 mm).
-    Ends when the tracker sees the peg within seated_tol of full depth (True) or on timeout.
+    Ends when the tracker sees the peg within seated_tol of full depth, inside the hole (within
+    inside_xy of its axis, inside_tilt of upright), for seated_hold_s (True), or on timeout.
     """
     t0 = ctx.clock.now()
     commanded_descent = 0.0
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
     yaw_turned = 0.0
+    low_since = None
     backout_t0, backout_depth0, backout_rise = None, 0.0, 0.0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
@@ -184,13 +187,22 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         T_peg, T_hole = ctx.poses()
         T_hole_peg = np.linalg.inv(T_hole) @ T_peg
         depth = float(T_hole_peg[2, 3])  # peg bottom above the hole floor
-        if depth <= seated_tol_m:
+        # Decide on a reading that holds for seated_hold_s (a tracker's single-frame glitch must
+        # neither end a good trial early nor call a peg going in "dropped"); push on meanwhile.
+        if depth > seated_tol_m:
+            low_since = None
+        elif low_since is None:
+            low_since = ctx.clock.now()
+        elif ctx.clock.now() - low_since >= seated_hold_s:
             # Seated only inside the hole and upright: a dropped peg on the table is "low" too.
-            inside = np.hypot(*T_hole_peg[:2, 3]) < 0.002 and T_hole_peg[2, 2] > np.cos(np.radians(3.0))
+            # A peg that low within inside_xy of the axis can only be in the hole (the hole's
+            # block fills the space around it), so the bound is generous for tracking error.
+            inside = np.hypot(*T_hole_peg[:2, 3]) < inside_xy_m and T_hole_peg[2, 2] > np.cos(inside_tilt_rad)
             if inside and depth > -0.002:
                 return True
             raise PegDropped(f"peg seen {depth * 1e3:.0f} mm below the floor level, "
-                             f"{np.hypot(*T_hole_peg[:2, 3]) * 1e3:.0f} mm from the hole axis")
+                             f"{np.hypot(*T_hole_peg[:2, 3]) * 1e3:.0f} mm from the hole axis, "
+                             f"tilted {np.degrees(np.arccos(np.clip(T_hole_peg[2, 2], -1, 1))):.1f} deg")
         depth0 = depth if depth0 is None else depth0
         # Push down only when the peg is over the hole and upright; while it is off by more
         # than the clearance (or tilted) and still on the rim, hover just above so the arm can

@@ -140,8 +140,8 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         reason = "timeout"
     except TrackerLost as err:
         reason = f"tracker_lost: {err}"
-    except PegDropped:
-        reason = "drop"
+    except PegDropped as err:
+        reason = f"drop: {err}"
     except SimulationError:
         reason = "sim_error"
     except (IKError, PlanningError) as err:

@@ -99,21 +99,31 @@ class LearnedTracker(Tracker):
                 it[1] = apply_delta(it[1], pt[k], pr[k], self.models[it[0]].centre)
         for it in items:
             name, T, win, _, _, o_d = it
-            _, d_new, _ = self.renderer.render(name, T, K, win)
-            agree, _ = depth_agreement(d_new, o_d)
-            if self.icp_polish and agree >= MIN_AGREEMENT:
+            T_pred = T_cam_prev[name]
+            if _moved_too_far(T_pred, T, self.models[name].centre):
+                T = T_pred  # a network jump no object makes in a frame (fingers closing beside it)
+            if self.icp_polish:
                 # Gate (DESIGN.md): ICP is precise when it converges and gross when it does not,
-                # so keep its answer only if the depth agrees better at a tight tolerance.
+                # so keep its answer only if the depth agrees better at a tight tolerance. The
+                # frame's prediction competes with the network's answer as ICP's start: the
+                # network is millimetres off, a carried peg's prediction (the hand's motion) is
+                # often closer, and an unchecked network step (a peg half inside its hole reads
+                # as a shorter one) slid a peg 6 mm down its axis and lost it.
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
                 T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
                                        tol_m=POLISH_TOL_M, others=others, keep_start=True,
-                                       remap_degenerate=self.is_carried(name))
+                                       remap_degenerate=self.is_carried(name), rivals=[T_pred], anchor=T_pred)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
-                dt_icp, dw_icp = delta_between(T_cam_prev[name], T_icp, self.models[name].centre)
-                small = np.linalg.norm(dt_icp) < POLISH_MAX_STEP_M and np.linalg.norm(dw_icp) < POLISH_MAX_STEP_RAD
-                if small and T_icp is not T:
+                if T_icp is not T and not _moved_too_far(T_pred, T_icp, self.models[name].centre):
                     T = T_icp
                     self.polish_kept += 1
+            _, d_new, _ = self.renderer.render(name, T, K, win)
+            agree, _ = depth_agreement(d_new, o_d)
             out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
         return out
+
+
+def _moved_too_far(T_from: NDArray, T_to: NDArray, centre: NDArray) -> bool:
+    dt, dw = delta_between(T_from, T_to, centre)
+    return bool(np.linalg.norm(dt) >= POLISH_MAX_STEP_M or np.linalg.norm(dw) >= POLISH_MAX_STEP_RAD)
