@@ -123,6 +123,12 @@ class FakeWorld:
                 "hole": ObjectPose("hole", self.T_world_hole, 1.0, False, t)}
 
 
+def _translate(x, y, z):
+    T = np.eye(4)
+    T[:3, 3] = [x, y, z]
+    return T
+
+
 def _ctx(world: FakeWorld, T_peg_M=None, any_yaw: bool = False) -> ServoContext:
     return ServoContext(arm=CartesianArm(world.arm), hand=world.hand, clock=world.clock, tracker=world,
                         policy=PatternPolicy(), peg="peg", hole="hole",
@@ -243,3 +249,19 @@ def test_lost_tracker_ends_the_loop_with_a_reason() -> None:
     world.lost = True
     with pytest.raises(TrackerLost, match="peg"):
         rotation_servo(_ctx(world), lambda a, b: np.array([0, 0, 1.0]), tol_rad=0.01)
+
+
+def test_plan_to_first_rises_out_of_a_start_the_planner_calls_in_collision() -> None:
+    """After a loss inside the hole the held peg's spheres start in the hole's block: the arm
+    rises straight up until the planner accepts the start, then plans."""
+    from tightfit.control.planning import Box, JointPlanner, PlanningScene
+
+    world = FakeWorld()
+    T0 = world.arm.kin.fk(world.arm.q)
+    block = Box(T_world_box=T0 @ _translate(0.0, 0.0, 0.12), half_size_m=np.array([0.05, 0.05, 0.02]))
+    cart = CartesianArm(world.arm, JointPlanner(world.arm.kin, PlanningScene(boxes=[block])))
+    assert not cart.planner.is_valid(cart.q_cmd)
+    goal = T0.copy()
+    goal[:3, 3] += [0.0, 0.15, 0.1]
+    cart.plan_to(goal)
+    np.testing.assert_allclose(cart.T_cmd()[:3, 3], goal[:3, 3], atol=1e-3)

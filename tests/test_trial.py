@@ -50,35 +50,54 @@ def test_lost_track_ends_the_trial_with_a_reason() -> None:
     assert 8.0 < r.total_s < 20.0
     # The tracker saw every 30 Hz frame, not only those at which the controller asked.
     assert made[0].frames_processed >= 30 * r.total_s - 2
-    # What was done before the loss is still reported (the grasp: one phase, its hand actions).
-    assert [name for name, _ in r.phases] == ["grasp"] and r.hand_actions >= 1
+    # What was done before the loss is still reported (the grasp, its hand actions), and the
+    # controller tried to set the peg down and detect it again before giving up.
+    names = [name for name, _ in r.phases]
+    assert names[0] == "grasp" and "recover" in names and set(names) == {"grasp", "recover"}
+    assert r.hand_actions >= 1
 
 
-class _LosesThePegInTheFingers(OracleTracker):
-    """The oracle, but from the first closing of the fingers (5 s) the peg reads lost until the
-    controller asks for it to be detected again."""
+class _LosesThePegOnce(OracleTracker):
+    """The oracle, but from lost_from_s on the peg reads lost until the controller asks for it to
+    be detected again."""
 
     redetected = 0
+    lost_from_s = 5.0  # the first closing of the fingers
 
     def get_poses(self):
         poses = dict(super().get_poses())
-        if self.clock.now() > 5.0 and not self.redetected:
+        if self.clock.now() > self.lost_from_s and not self.redetected:
             name = next(n for n in poses if not n.endswith("_hole"))
             poses[name] = dataclasses.replace(poses[name], lost=True, confidence=0.0)
         return poses
 
     def reinitialize(self, names=None, estimator=None):
-        self.redetected += 1
+        self.redetected += self.clock.now() > self.lost_from_s
         return super().reinitialize(names, estimator)
 
 
 def test_a_peg_lost_in_the_closing_fingers_is_put_down_and_detected_again() -> None:
     made = []
     r = run_trial("large_circle", seed=0, tracker="oracle",
-                  tracker_factory=lambda wc: made.append(_LosesThePegInTheFingers(wc)) or made[0])
+                  tracker_factory=lambda wc: made.append(_LosesThePegOnce(wc)) or made[0])
     assert made[0].redetected >= 1
     assert "align_yaw" in [name for name, _ in r.phases]  # the grasp went on after the loss
     assert not r.reason.startswith("tracker_lost")
+
+
+def test_a_peg_lost_in_the_hand_is_set_down_detected_again_and_inserted() -> None:
+    made = []
+
+    def factory(wc):
+        made.append(_LosesThePegOnce(wc))
+        made[0].lost_from_s = 16.0  # held, after the lift, in the servo loops
+        return made[0]
+
+    r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=factory)
+    names = [name for name, _ in r.phases]
+    assert made[0].redetected >= 1 and "recover" in names
+    assert names.count("grasp") == 2  # started over from a new grasp
+    assert r.success, r.reason
 
 
 def test_same_seed_same_trial() -> None:

@@ -22,6 +22,10 @@ IK_POSITION_TOL_M = 5e-4
 IK_ORIENTATION_TOL_RAD = 2e-2  # ~1 deg: the hand servos the peg tilt from the tracker anyway
 
 
+ESCAPE_STEPS = 4
+ESCAPE_STEP_M = 0.03
+
+
 class CartesianArm:
     """Keeps the commanded joint configuration and moves the commanded flange pose."""
 
@@ -100,7 +104,15 @@ class CartesianArm:
         self.move_to(T, duration_s, settle_s, block)
 
     def plan_to(self, T_goal: NDArray[np.float64], time_limit_s: float = 0.5) -> float:
-        """Collision-free joint-space move planned with RRTConnect; returns the planning time."""
+        """Collision-free joint-space move planned with RRTConnect; returns the planning time.
+
+        Where the arm stands "in collision" in the controller's picture (a held peg's spheres in
+        the hole's block after a loss inside it, or below a tilted hang), it first rises straight
+        up, a few centimetres at a time, until the planner accepts the start."""
+        for _ in range(ESCAPE_STEPS):
+            if self.planner.is_valid(self.q_cmd):
+                break
+            self.move_by([0.0, 0.0, ESCAPE_STEP_M], settle_s=0.1)
         path = self.planner.plan(self.q_cmd, self._valid_goal(T_goal), time_limit_s)
         self.planning_time_s += self.planner.last_planning_time_s
         span = float(np.max(np.abs(path[-1] - path[0])))

@@ -14,9 +14,10 @@ from numpy.typing import NDArray
 
 from tightfit.control.cartesian import CartesianArm
 from tightfit.control.hand_policy import HandPolicy, LearnedPolicy
-from tightfit.control.planning import Box, JointPlanner, PlanningScene
+from tightfit.control.planning import Box, JointPlanner, PlanningError, PlanningScene
 from tightfit.control.servo import (
     EventLog,
+    PegDropped,
     ServoContext,
     manipulation_point,
     rotation_servo,
@@ -110,149 +111,217 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                        any_yaw=symmetry >= 12)
     log = ctx.log
 
-    # --- grasp along pi_1 and lift -----------------------------------------------------
-    log.phase("grasp", clock.now())
-    grasp = openhand.grasp_command(d_o, squeeze_rad=config.grasp_squeeze_rad)
-    below_flange = openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m + peg.height_m
+    base_spheres = list(planner.scene.tool_spheres)
+    held: dict[str, NDArray[np.float64]] = {}  # what the attempt learnt about the peg in the hand
+    recoveries = 0
 
-    def approach_and_close(T_peg_table: NDArray[np.float64]) -> None:
-        pi1_world = T_peg_table[:3, :2] @ frame.pi_1
-        top = T_peg_table[:3, 3] + T_peg_table[:3, 2] * peg.height_m
-        p_grasp = top + np.array([0.0, 0.0, below_flange - peg.height_m])
-        R_grasp = _down_with_x(pi1_world)
-        hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
-        cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
-        cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
-        hand.set_actuators(grasp, 1.0)
-        log.hand_actions += 1
-        clock.sleep(0.3)
+    def attempt(T_peg_table: NDArray[np.float64]) -> InsertionOutcome:
+        # --- grasp along pi_1 and lift -----------------------------------------------------
+        log.phase("grasp", clock.now())
+        planner.scene.tool_spheres = list(base_spheres)
+        held.clear()
+        grasp = openhand.grasp_command(d_o, squeeze_rad=config.grasp_squeeze_rad)
+        below_flange = openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m + peg.height_m
 
-    def release_and_look(rise_m: float) -> bool:
-        """Open the hand, rise clear of the peg and detect it afresh on the table (the fingers
-        around it are what a tracker loses it to). True if the tracker found it."""
+        def approach_and_close(T_peg_table: NDArray[np.float64]) -> None:
+            pi1_world = T_peg_table[:3, :2] @ frame.pi_1
+            top = T_peg_table[:3, 3] + T_peg_table[:3, 2] * peg.height_m
+            p_grasp = top + np.array([0.0, 0.0, below_flange - peg.height_m])
+            R_grasp = _down_with_x(pi1_world)
+            hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
+            cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
+            cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
+            hand.set_actuators(grasp, 1.0)
+            log.hand_actions += 1
+            clock.sleep(0.3)
+
+        def release_and_look(rise_m: float) -> bool:
+            """Open the hand, rise clear of the peg and detect it afresh on the table (the fingers
+            around it are what a tracker loses it to). True if the tracker found it."""
+            hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
+            log.hand_actions += 1
+            cart.move_by([0.0, 0.0, rise_m], settle_s=0.3)
+            return _redetect(tracker, [peg.peg_name])
+
+        approach_and_close(T_peg_table)
+        # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
+        # see with the tracker where the peg sits relative to where the nominal model says the palm
+        # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
+        for attempt in range(config.regrasps + GRASP_RETRIES):
+            try:
+                z_before = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][2, 3]
+                cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
+                T_peg, _ = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
+            except TrackerLost:
+                # Lost while the fingers closed over it: put it down, look again, grasp anew.
+                if not release_and_look(REDETECT_RISE_M):
+                    raise
+                approach_and_close(poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0])
+                continue
+            lifted = T_peg[2, 3] - z_before > REGRASP_LIFT_M / 2
+            if lifted and attempt >= config.regrasps:
+                break
+            expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
+            # Held: the tracked offset is the arm's error plus the grasp's. Missed: only xy is
+            # known, and a miss above the peg is the likely cause, so go 1 cm lower.
+            error = T_peg[:3, 3] - expected if lifted else np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
+            cart.move_by([0.0, 0.0, -REGRASP_LIFT_M + 0.002], settle_s=0.3)
+            p_held = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][:3, 3]
+            if release_and_look(REDETECT_RISE_M):
+                # Where the peg came to rest, against where it was seen held: the shift on release,
+                # and (both readings share it) any bias the tracker had while the fingers hid it.
+                error[:2] += poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][:2, 3] - p_held[:2]
+            cart.move_by([error[0], error[1], 0.0], settle_s=0.3)
+            cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5)
+            hand.set_actuators(grasp, 1.0)
+            log.hand_actions += 1
+            clock.sleep(0.3)
+        else:
+            raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
+        # Held from here on: a tracker that can use it predicts the peg moving with the hand, as the
+        # arm's encoders and its nominal model see the hand move (the controller's own knowledge).
+        if hasattr(tracker, "carry"):
+            tracker.carry(peg.peg_name, lambda: kin.fk(np.asarray(arm.joint_positions(), dtype=float)))
+        for fraction in (1.0, 0.6, 0.35):  # near the workspace edge the wrist may not reach a full lift
+            try:
+                cart.move_by([0.0, 0.0, fraction * config.lift_m])
+                break
+            except IKError:
+                continue
+        # From here on the peg hangs below the hand: the planner must keep it off the table and hole,
+        # where the tracker sees it in the hand (closing fingers can lift a peg by 2-3 cm into the
+        # palm; spheres at a fixed depth then reached below it and put a goal over the hole "in
+        # collision").
+        T_flange_peg = np.linalg.inv(kin.fk(np.asarray(arm.joint_positions(), dtype=float))) @ \
+            poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
+        if not _plausible_hang(T_flange_peg, peg.height_m):
+            T_flange_peg = _translate(0.0, 0.0, NOMINAL_HANG_M + peg.height_m) @ np.diag([1.0, -1.0, -1.0, 1.0])
+        held["T_flange_peg"] = T_flange_peg
+        planner.scene.tool_spheres = base_spheres + [
+            ((T_flange_peg @ [0.0, 0.0, z, 1.0])[:3], peg.profile.max_width_m / 2 + 0.005)
+            for z in np.linspace(0.0, peg.height_m, 4)]
+        # Match the hole's yaw now, high above everything, while the peg is upright: the hand
+        # cannot turn it about the vertical, and a large wrist turn later would sweep it around.
+        log.phase("align_yaw", clock.now())
+        _align_yaw(ctx, symmetry)
+
+        # --- tilt by beta0 in the hand (Alg. 2) -----------------------------------------------
+        h = peg.height_m - config.grasp_below_top_m
+        beta = config.beta0_rad if config.beta0_rad is not None else config.beta0_scale * start_angle_rad(d_o, h)
+        log.phase("rotate_beta0", clock.now())
+
+        def tilted(T_peg, T_hole):
+            pi1 = T_peg[:3, :2] @ frame.pi_1
+            pi1 = pi1 - (pi1 @ T_hole[:3, 2]) * T_hole[:3, 2]
+            pi1 /= np.linalg.norm(pi1)
+            return np.cos(beta) * T_hole[:3, 2] + np.sin(beta) * pi1
+
+        rotation_servo(ctx, tilted, config.rotation_tol_rad, max_actions=config.max_rotation_actions)
+
+        # --- move M above the hole (planned), then Alg. 3 down to delta_c ------------------------
+        log.phase("move_above", clock.now())
+        offset, height = edge_target(d_o, h, beta)
+        T_peg, T_hole = ctx.poses()
+        pi1_h = T_peg[:3, :2] @ frame.pi_1
+        pi1_in_hole = np.linalg.inv(T_hole[:3, :3]) @ pi1_h
+        pi1_in_hole[2] = 0.0
+        pi1_in_hole /= np.linalg.norm(pi1_in_hole)
+        target = np.array([0.0, 0.0, peg.hole_depth_m]) + offset * pi1_in_hole
+        p_M = manipulation_point(ctx, T_peg)
+        goal_M = (T_hole @ np.append(target, 1.0))[:3] + [0.0, 0.0, config.approach_above_m]
+        # The hand cannot turn the peg about the vertical: the arm matches the hole's yaw (modulo
+        # the outline's symmetry), turning about the vertical through M.
+        Rz = _rot_z(-yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
+        T_cmd = cart.T_cmd()
+        # The peg's collision spheres are a few millimetres over the hole's block at the goal;
+        # where the tracked hang puts them lower, a goal a little higher still gets there.
+        for k, extra in enumerate((0.0, 0.015, 0.03)):
+            try:
+                cart.plan_to(_pose(Rz @ T_cmd[:3, :3], goal_M + Rz @ (T_cmd[:3, 3] - p_M) + [0.0, 0.0, extra]))
+                break
+            except PlanningError:
+                if k == 2:
+                    raise
+        log.phase("translation_servo", clock.now())
+        translation_servo(ctx, target, delta_c_m=height + config.delta_c_m, gamma_m=config.gamma_m,
+                          sigma_m=config.sigma_m)
+
+        # --- rotate upright to beta_f (Alg. 2), then spiral until seated --------------------------
+        log.phase("rotate_beta_f", clock.now())
+        rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad, max_actions=config.max_rotation_actions)
+        _align_yaw(ctx, symmetry)
+        log.phase("spiral", clock.now())
+        seated = spiral_insertion(ctx, config.seated_tol_m, config.spiral_timeout_s, config.spiral_amplitude_rad,
+                                  config.spiral_period_s, config.spiral_descend_m_s,
+                                  hover_xy_m=config.spiral_hover_xy_m, max_hover_s=config.spiral_max_hover_s,
+                                  backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
+                                  centring_gain=config.spiral_centring_gain,
+                                  upright_gain_per_s=config.spiral_upright_gain_per_s,
+                                  upright_when_entered=config.spiral_upright_when_entered,
+                                  yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
+                                  if config.spiral_yaw_servo else None)
+        log.phase("done", clock.now())
+        return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
+                                planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
+                                info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o,
+                                      "recoveries": recoveries})
+
+    def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception) -> NDArray[np.float64]:
+        """The tracker lost the peg, or sees it where only a drop could have put it: set it down
+        where it first stood (a spot of the table known to be free), let go, rise and detect it
+        afresh. Returns its pose on the table; re-raises err if it is not found."""
+        log.phase("recover", clock.now())
+        if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
+            tracker.carry(peg.peg_name, None)
+        T_fp = held.get("T_flange_peg")
+        if T_fp is not None and not isinstance(err, PegDropped):
+            T = cart.T_cmd()
+            # Flange where the peg, as it hung at the lift, has its bottom 1 cm above that spot
+            # (its tilt in the hand lowers one edge by up to its radius: set down from higher).
+            r = peg.profile.max_width_m / 2
+            p = T_peg_table[:3, 3] + [0.0, 0.0, 0.01 + r] - T[:3, :3] @ T_fp[:3, 3]
+            cart.plan_to(_pose(T[:3, :3], p + [0.0, 0.0, 0.05]))
+            cart.move_to(_pose(T[:3, :3], p), settle_s=0.3)
         hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
         log.hand_actions += 1
-        cart.move_by([0.0, 0.0, rise_m], settle_s=0.3)
-        return _redetect(tracker, peg.peg_name)
+        clock.sleep(0.5)
+        cart.move_by([0.0, 0.0, 0.08], settle_s=0.3)
+        planner.scene.tool_spheres = list(base_spheres)
+        hole_state = tracker.get_poses().get(peg.hole_name)
+        if not _redetect(tracker, [peg.peg_name] + [peg.hole_name] * bool(hole_state is None or hole_state.lost)):
+            raise err
+        return poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
 
-    approach_and_close(T_peg0)
-    # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
-    # see with the tracker where the peg sits relative to where the nominal model says the palm
-    # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
-    for attempt in range(config.regrasps + GRASP_RETRIES):
+    T_table = T_peg0
+    while True:
         try:
-            z_before = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][2, 3]
-            cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
-            T_peg, _ = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
-        except TrackerLost:
-            # Lost while the fingers closed over it: put it down, look again, grasp anew.
-            if not release_and_look(REDETECT_RISE_M):
+            return attempt(T_table)
+        except (TrackerLost, PegDropped) as err:
+            if recoveries >= config.recoveries:
                 raise
-            approach_and_close(poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0])
-            continue
-        lifted = T_peg[2, 3] - z_before > REGRASP_LIFT_M / 2
-        if lifted and attempt >= config.regrasps:
-            break
-        expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
-        # Held: the tracked offset is the arm's error plus the grasp's. Missed: only xy is
-        # known, and a miss above the peg is the likely cause, so go 1 cm lower.
-        error = T_peg[:3, 3] - expected if lifted else np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
-        cart.move_by([0.0, 0.0, -REGRASP_LIFT_M + 0.002], settle_s=0.3)
-        p_held = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][:3, 3]
-        if release_and_look(REDETECT_RISE_M):
-            # Where the peg came to rest, against where it was seen held: the shift on release,
-            # and (both readings share it) any bias the tracker had while the fingers hid it.
-            error[:2] += poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][:2, 3] - p_held[:2]
-        cart.move_by([error[0], error[1], 0.0], settle_s=0.3)
-        cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5)
-        hand.set_actuators(grasp, 1.0)
-        log.hand_actions += 1
-        clock.sleep(0.3)
-    else:
-        raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
-    # Held from here on: a tracker that can use it predicts the peg moving with the hand, as the
-    # arm's encoders and its nominal model see the hand move (the controller's own knowledge).
-    if hasattr(tracker, "carry"):
-        tracker.carry(peg.peg_name, lambda: kin.fk(np.asarray(arm.joint_positions(), dtype=float)))
-    for fraction in (1.0, 0.6, 0.35):  # near the workspace edge the wrist may not reach a full lift
-        try:
-            cart.move_by([0.0, 0.0, fraction * config.lift_m])
-            break
-        except IKError:
-            continue
-    # From here on the peg hangs below the hand: the planner must keep it off the table and hole,
-    # where the tracker sees it in the hand (closing fingers can lift a peg by 2-3 cm into the
-    # palm; spheres at a fixed depth then reached below it and put a goal over the hole "in
-    # collision").
-    T_flange_peg = np.linalg.inv(kin.fk(np.asarray(arm.joint_positions(), dtype=float))) @ \
-        poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
-    planner.scene.tool_spheres = planner.scene.tool_spheres + [
-        ((T_flange_peg @ [0.0, 0.0, z, 1.0])[:3], peg.profile.max_width_m / 2 + 0.005)
-        for z in np.linspace(0.0, peg.height_m, 4)]
-    # Match the hole's yaw now, high above everything, while the peg is upright: the hand
-    # cannot turn it about the vertical, and a large wrist turn later would sweep it around.
-    log.phase("align_yaw", clock.now())
-    _align_yaw(ctx, symmetry)
-
-    # --- tilt by beta0 in the hand (Alg. 2) -----------------------------------------------
-    h = peg.height_m - config.grasp_below_top_m
-    beta = config.beta0_rad if config.beta0_rad is not None else config.beta0_scale * start_angle_rad(d_o, h)
-    log.phase("rotate_beta0", clock.now())
-
-    def tilted(T_peg, T_hole):
-        pi1 = T_peg[:3, :2] @ frame.pi_1
-        pi1 = pi1 - (pi1 @ T_hole[:3, 2]) * T_hole[:3, 2]
-        pi1 /= np.linalg.norm(pi1)
-        return np.cos(beta) * T_hole[:3, 2] + np.sin(beta) * pi1
-
-    rotation_servo(ctx, tilted, config.rotation_tol_rad, max_actions=config.max_rotation_actions)
-
-    # --- move M above the hole (planned), then Alg. 3 down to delta_c ------------------------
-    log.phase("move_above", clock.now())
-    offset, height = edge_target(d_o, h, beta)
-    T_peg, T_hole = ctx.poses()
-    pi1_h = T_peg[:3, :2] @ frame.pi_1
-    pi1_in_hole = np.linalg.inv(T_hole[:3, :3]) @ pi1_h
-    pi1_in_hole[2] = 0.0
-    pi1_in_hole /= np.linalg.norm(pi1_in_hole)
-    target = np.array([0.0, 0.0, peg.hole_depth_m]) + offset * pi1_in_hole
-    p_M = manipulation_point(ctx, T_peg)
-    goal_M = (T_hole @ np.append(target, 1.0))[:3] + [0.0, 0.0, config.approach_above_m]
-    # The hand cannot turn the peg about the vertical: the arm matches the hole's yaw (modulo
-    # the outline's symmetry), turning about the vertical through M.
-    Rz = _rot_z(-yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
-    T_cmd = cart.T_cmd()
-    cart.plan_to(_pose(Rz @ T_cmd[:3, :3], goal_M + Rz @ (T_cmd[:3, 3] - p_M)))
-    log.phase("translation_servo", clock.now())
-    translation_servo(ctx, target, delta_c_m=height + config.delta_c_m, gamma_m=config.gamma_m,
-                      sigma_m=config.sigma_m)
-
-    # --- rotate upright to beta_f (Alg. 2), then spiral until seated --------------------------
-    log.phase("rotate_beta_f", clock.now())
-    rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad, max_actions=config.max_rotation_actions)
-    _align_yaw(ctx, symmetry)
-    log.phase("spiral", clock.now())
-    seated = spiral_insertion(ctx, config.seated_tol_m, config.spiral_timeout_s, config.spiral_amplitude_rad,
-                              config.spiral_period_s, config.spiral_descend_m_s,
-                              hover_xy_m=config.spiral_hover_xy_m, max_hover_s=config.spiral_max_hover_s,
-                              backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
-                              centring_gain=config.spiral_centring_gain,
-                              upright_gain_per_s=config.spiral_upright_gain_per_s,
-                              upright_when_entered=config.spiral_upright_when_entered,
-                              yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
-                              if config.spiral_yaw_servo else None)
-    log.phase("done", clock.now())
-    return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
-                            planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
-                            info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o})
+            recoveries += 1
+            T_table = put_down_and_look(T_table, err)
 
 
-def _redetect(tracker: PoseTracker, name: str) -> bool:
-    """Detect `name` afresh where it stands (a tracker without re-detection keeps its state)."""
+NOMINAL_HANG_M = 0.12  # flange to the top of a peg held as grasped (the fixed fallback)
+
+
+def _plausible_hang(T_flange_peg: NDArray[np.float64], height_m: float) -> bool:
+    """A tracked peg pose in the flange frame that a grasp can give (upright within 30 deg, its
+    top 5-20 cm below the flange, its axis within 3 cm of the flange's)."""
+    top = (T_flange_peg @ [0.0, 0.0, height_m, 1.0])[:3]
+    upright = -T_flange_peg[2, 2] > np.cos(np.radians(30.0))  # flange z points down
+    return bool(upright and 0.05 < top[2] < 0.20 and np.hypot(top[0], top[1]) < 0.03)
+
+
+def _redetect(tracker: PoseTracker, names: list[str]) -> bool:
+    """Detect the named objects afresh where they stand (a tracker without re-detection keeps
+    its state). True if all were found."""
     reinitialize = getattr(tracker, "reinitialize", None)
     if reinitialize is None:
         return True
-    return bool(reinitialize([name]).get(name, False))
+    found = reinitialize(names)
+    return all(found.get(n, False) for n in names)
 
 
 def _rot_z(a: float) -> NDArray[np.float64]:

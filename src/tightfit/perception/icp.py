@@ -45,8 +45,7 @@ class ICPTracker(Tracker):
 def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RGBDFrame, K,
              stride: int = 2, tol_m: float = 0.006,
              others: list[tuple[str, NDArray]] = (), keep_start: bool = False,
-             remap_degenerate: bool = False, rivals: list[NDArray] = (),
-             anchor: NDArray | None = None) -> tuple[NDArray, float, float]:
+             remap_degenerate: bool = False, rivals: list[NDArray] = ()) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
     The model is rendered at T_prev (its visible surface only); observed points inside the
@@ -63,8 +62,6 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     the triangle, 1.6 -> 9.7 mm).
     rivals: other starting poses (e.g. the carrier's prediction beside a network's estimate);
     ICP starts from whichever of T_prev and these the depth image agrees with best.
-    anchor: where remap_degenerate keeps the poorly constrained directions (default: the start);
-    a carried object's prediction, when the start may be another estimator's noisier answer.
     """
     import open3d as o3d
 
@@ -96,28 +93,21 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         o3d.pipelines.registration.TukeyLoss(k=0.005)))
     candidates, best = [reg], None
     _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
-    anchor = T_prev if anchor is None or not remap_degenerate else anchor
-    normals = np.asarray(target.normals)
-
-    def remapped(T: NDArray, r) -> NDArray:
-        if not remap_degenerate:
-            return T
-        return _well_constrained_part(T @ inv(anchor), r, model_pts, normals, c, m.radius_m) @ anchor
-
-    if keep_start and anchor is T_prev:
+    if keep_start:
         best = (T_prev, 0.0, float(depth_agreement(d_model, d_obs, tol_m)[0]))
-    elif keep_start:  # the start too, with its unconstrained part put back at the anchor
-        T_start = remapped(T_prev, reg)
-        best = (T_start, 0.0, float(depth_agreement(renderer.render(m.name, T_start, K, win)[1], d_obs, tol_m)[0]))
     if reg.fitness < MIN_FITNESS or _step_too_large(np.asarray(reg.transformation)):
         # Point-to-plane is ill-conditioned where the visible surface is one cylinder side (a
         # round peg under the palm): it slides along the axis and diverges in a frame.
         # Point-to-point has no gradient there instead, so it stays put. Keep whichever of the
         # two the depth image agrees with better (a large step can also be a real one).
         candidates.append(_register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint()))
+    normals = np.asarray(target.normals)
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
-        T_new = remapped(inv(np.asarray(r.transformation)) @ T_prev, r)
+        motion = inv(np.asarray(r.transformation))
+        if remap_degenerate:
+            motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m)
+        T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
         agree, _ = depth_agreement(d_new, d_obs, tol_m)
         if best is None or agree > best[2]:

@@ -25,7 +25,7 @@ from tightfit.perception.tracker import Tracker, depth_agreement
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
-MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
+MIN_AGREEMENT = 0.85  # choice: below this fraction of confirmed model pixels the frame is "bad"
 ICP_RENDER_PX = 96  # the ICP polish renders the model at this crop size (finer than the network's 64)
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: an ICP pose that moved more than this since the previous frame (1/30 s) is the gross
@@ -112,7 +112,7 @@ class LearnedTracker(Tracker):
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
                 T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
                                        tol_m=POLISH_TOL_M, others=others, keep_start=True,
-                                       remap_degenerate=self.is_carried(name), rivals=[T_pred], anchor=T_pred)
+                                       remap_degenerate=self.is_carried(name), rivals=[T_pred])
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and not _moved_too_far(T_pred, T_icp, self.models[name].centre):

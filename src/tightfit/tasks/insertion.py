@@ -28,6 +28,7 @@ class InsertionConfig:
     lift_m: float = 0.10
     grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
     regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
+    recoveries: int = 2  # a peg lost (or seen dropped) after the grasp: set down, detect, start over
     rotation_tol_rad: float = np.radians(1.5)
     max_rotation_actions: int = 120
     spiral_amplitude_rad: float = 0.01  # tendon pattern amplitude (about 1.5 deg of object roll)
