@@ -25,7 +25,7 @@ from tightfit.perception.tracker import Tracker, depth_agreement
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
-MIN_AGREEMENT = 0.85  # choice: below this fraction of confirmed model pixels the frame is "bad"
+MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
 ICP_RENDER_PX = 96  # the ICP polish renders the model at this crop size (finer than the network's 64)
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: an ICP pose that moved more than this since the previous frame (1/30 s) is the gross
