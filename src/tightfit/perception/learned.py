@@ -100,8 +100,10 @@ class LearnedTracker(Tracker):
         for it in items:
             name, T, win, _, _, o_d = it
             T_pred = T_cam_prev[name]
-            if _moved_too_far(T_pred, T, self.models[name].centre):
-                T = T_pred  # a network jump no object makes in a frame (fingers closing beside it)
+            if self.icp_polish and _moved_too_far(T_pred, T, self.models[name].centre):
+                # A network jump no object makes in a frame (fingers closing beside it). Only
+                # beside the polish: the network alone must be free to catch up after lagging.
+                T = T_pred
             if self.icp_polish:
                 # Gate (DESIGN.md): ICP is precise when it converges and gross when it does not,
                 # so keep its answer only if the depth agrees better at a tight tolerance. The
