@@ -156,6 +156,20 @@ def test_icp_tracker_reports_lost_on_empty_depth_and_does_not_crash(pear_models)
     assert tr.frames_processed == 6
 
 
+def test_a_static_object_without_evidence_is_hidden_not_lost(pear_models):
+    """The hole is fixed to the table: a hand over it hides it, it cannot have gone anywhere."""
+    from tightfit.perception.icp import ICPTracker
+
+    clock = FakeClock()
+    tr = ICPTracker(FakeCamera(clock, _empty_frames), clock, list(pear_models), static=("pear_hole",))
+    T_hole = make_T(np.eye(3), [0.1, 0.0, 0.7])
+    tr.initialize({"pear": make_T(np.eye(3), [0.0, 0.0, 0.6]), "pear_hole": T_hole})
+    tr.spin(1.0)
+    poses = tr.get_poses()
+    assert poses["pear"].lost and not poses["pear_hole"].lost
+    assert np.allclose(poses["pear_hole"].T_world_obj, T_hole)
+
+
 def test_out_of_view_object_is_lost(pear_models):
     from tightfit.perception.icp import ICPTracker
 

@@ -280,13 +280,21 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             # (its tilt in the hand lowers one edge by up to its radius: set down from higher).
             r = peg.profile.max_width_m / 2
             p = T_peg_table[:3, 3] + [0.0, 0.0, 0.01 + r] - T[:3, :3] @ T_fp[:3, 3]
-            cart.plan_to(_pose(T[:3, :3], p + [0.0, 0.0, 0.05]))
-            cart.move_to(_pose(T[:3, :3], p), settle_s=0.3)
+            try:
+                cart.plan_to(_pose(T[:3, :3], p + [0.0, 0.0, 0.05]))
+                cart.move_to(_pose(T[:3, :3], p), settle_s=0.3)
+            except (IKError, PlanningError):
+                pass  # cannot get there from here: let go where the hand is and look for it
         hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
         log.hand_actions += 1
         clock.sleep(0.5)
-        cart.move_by([0.0, 0.0, 0.08], settle_s=0.3)
         planner.scene.tool_spheres = list(base_spheres)
+        for rise in (0.08, 0.04, 0.0):  # clear of the peg, as far as the arm reaches from here
+            try:
+                cart.move_by([0.0, 0.0, rise], settle_s=0.3)
+                break
+            except IKError:
+                continue
         hole_state = tracker.get_poses().get(peg.hole_name)
         if not _redetect(tracker, [peg.peg_name] + [peg.hole_name] * bool(hole_state is None or hole_state.lost)):
             raise err

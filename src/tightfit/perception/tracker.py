@@ -49,7 +49,8 @@ class Tracker(ABC):
                  static: tuple[str, ...] = ()) -> None:
         """static: objects known to stay where they are (a hole fixed to the table): refined every
         static_every-th frame, each estimate only nudging their pose (static_gain), so a peg
-        working in the hole beside them, or a hand over them, cannot drag them along."""
+        working in the hole beside them, or a hand over them, cannot drag them along. A static
+        object is never reported lost: where its evidence is bad it is hidden, and it keeps its pose."""
         if not models:
             raise PerceptionError("a tracker needs at least one object model")
         unknown = set(static) - {m.name for m in models}
@@ -190,7 +191,9 @@ class Tracker(ABC):
                 if name in carried:
                     s.T_cam_obj = carried[name]
                 s.bad_frames += 1
-                if s.bad_frames >= self.lost_after_frames:
+                # A static object cannot have gone anywhere: bad evidence means it is hidden (the
+                # hand over the hole), so it keeps its pose instead of being reported lost.
+                if s.bad_frames >= self.lost_after_frames and name not in self.static:
                     s.lost = True
 
     static_gain = 0.15  # choice: a static object's pose averages its last ~7 refinements (1.2 s)
