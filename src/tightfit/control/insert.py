@@ -112,14 +112,18 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     log = ctx.log
 
     base_spheres = list(planner.scene.tool_spheres)
-    held: dict[str, NDArray[np.float64]] = {}  # what the attempt learnt about the peg in the hand
+    T_flange_peg_held = None  # how the current attempt's peg hangs in the hand (flange frame)
     recoveries = 0
 
+    def peg_pose() -> NDArray[np.float64]:
+        return poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
+
     def attempt(T_peg_table: NDArray[np.float64]) -> InsertionOutcome:
+        nonlocal T_flange_peg_held
         # --- grasp along pi_1 and lift -----------------------------------------------------
         log.phase("grasp", clock.now())
         planner.scene.tool_spheres = list(base_spheres)
-        held.clear()
+        T_flange_peg_held = None
         grasp = openhand.grasp_command(d_o, squeeze_rad=config.grasp_squeeze_rad)
         below_flange = openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m + peg.height_m
 
@@ -147,30 +151,30 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
         # see with the tracker where the peg sits relative to where the nominal model says the palm
         # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
-        for attempt in range(config.regrasps + GRASP_RETRIES):
+        for grasp_no in range(config.regrasps + GRASP_RETRIES):
             try:
-                z_before = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][2, 3]
+                z_before = peg_pose()[2, 3]
                 cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
-                T_peg, _ = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
+                T_peg = peg_pose()
             except TrackerLost:
                 # Lost while the fingers closed over it: put it down, look again, grasp anew.
                 if not release_and_look(REDETECT_RISE_M):
                     raise
-                approach_and_close(poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0])
+                approach_and_close(peg_pose())
                 continue
             lifted = T_peg[2, 3] - z_before > REGRASP_LIFT_M / 2
-            if lifted and attempt >= config.regrasps:
+            if lifted and grasp_no >= config.regrasps:
                 break
             expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
             # Held: the tracked offset is the arm's error plus the grasp's. Missed: only xy is
             # known, and a miss above the peg is the likely cause, so go 1 cm lower.
             error = T_peg[:3, 3] - expected if lifted else np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
             cart.move_by([0.0, 0.0, -REGRASP_LIFT_M + 0.002], settle_s=0.3)
-            p_held = poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][:3, 3]
+            p_held = peg_pose()[:3, 3]
             if release_and_look(REDETECT_RISE_M):
                 # Where the peg came to rest, against where it was seen held: the shift on release,
                 # and (both readings share it) any bias the tracker had while the fingers hid it.
-                error[:2] += poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0][:2, 3] - p_held[:2]
+                error[:2] += peg_pose()[:2, 3] - p_held[:2]
             cart.move_by([error[0], error[1], 0.0], settle_s=0.3)
             cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5)
             hand.set_actuators(grasp, 1.0)
@@ -192,11 +196,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # where the tracker sees it in the hand (closing fingers can lift a peg by 2-3 cm into the
         # palm; spheres at a fixed depth then reached below it and put a goal over the hole "in
         # collision").
-        T_flange_peg = np.linalg.inv(kin.fk(np.asarray(arm.joint_positions(), dtype=float))) @ \
-            poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
+        T_flange_peg = np.linalg.inv(kin.fk(np.asarray(arm.joint_positions(), dtype=float))) @ peg_pose()
         if not _plausible_hang(T_flange_peg, peg.height_m):
             T_flange_peg = _translate(0.0, 0.0, NOMINAL_HANG_M + peg.height_m) @ np.diag([1.0, -1.0, -1.0, 1.0])
-        held["T_flange_peg"] = T_flange_peg
+        T_flange_peg_held = T_flange_peg
         planner.scene.tool_spheres = base_spheres + [
             ((T_flange_peg @ [0.0, 0.0, z, 1.0])[:3], peg.profile.max_width_m / 2 + 0.005)
             for z in np.linspace(0.0, peg.height_m, 4)]
@@ -273,7 +276,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         log.phase("recover", clock.now())
         if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
             tracker.carry(peg.peg_name, None)
-        T_fp = held.get("T_flange_peg")
+        T_fp = T_flange_peg_held
         if T_fp is not None and not isinstance(err, PegDropped):
             T = cart.T_cmd()
             # Flange where the peg, as it hung at the lift, has its bottom 1 cm above that spot
@@ -295,10 +298,13 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 break
             except IKError:
                 continue
+        names = [peg.peg_name]
         hole_state = tracker.get_poses().get(peg.hole_name)
-        if not _redetect(tracker, [peg.peg_name] + [peg.hole_name] * bool(hole_state is None or hole_state.lost)):
+        if hole_state is None or hole_state.lost:
+            names.append(peg.hole_name)
+        if not _redetect(tracker, names):
             raise err
-        return poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
+        return peg_pose()
 
     T_table = T_peg0
     while True:

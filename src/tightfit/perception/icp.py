@@ -65,16 +65,21 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     """
     import open3d as o3d
 
+    view = _render_in_view(renderer, m, T_prev, K)
+    if view is None:
+        return T_prev, 0.0, 0.0
+    win, d_model = view
     if len(rivals):
-        T_prev = _best_start(renderer, m, [T_prev, *rivals], frame, K, tol_m)
-
-    try:
-        win = crop_window_for(T_prev, m, K)
-    except ValueError:
-        return T_prev, 0.0, 0.0
-    if not (0 <= win.u < K.width and 0 <= win.v < K.height):
-        return T_prev, 0.0, 0.0
-    _, d_model, _ = renderer.render(m.name, T_prev, K, win)
+        # Every start is scored in T_prev's window; T_prev's render serves ICP if it wins.
+        _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=renderer.crop_px)
+        depths = [d_model] + [renderer.render(m.name, T, K, win)[1] for T in rivals]
+        k = int(np.argmax([depth_agreement(d, d_obs, tol_m)[0] for d in depths]))
+        if k:
+            T_prev = rivals[k - 1]
+            view = _render_in_view(renderer, m, T_prev, K)
+            if view is None:
+                return T_prev, 0.0, 0.0
+            win, d_model = view
     model_pts = backproject_crop(d_model, win, K)
     half = win.side_px / 2
     obs = backproject(frame.depth_m, K, stride, (win.u - half, win.v - half, win.u + half + 1, win.v + half + 1))
@@ -115,16 +120,15 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     return best
 
 
-def _best_start(renderer: PriorRenderer, m: ObjectModel, poses: list[NDArray], frame: RGBDFrame, K,
-                tol_m: float) -> NDArray:
-    """The pose whose rendered depth the observed depth agrees with best (one crop window for all)."""
+def _render_in_view(renderer: PriorRenderer, m: ObjectModel, T: NDArray, K):
+    """(crop window, model depth rendered in it) at pose T, or None where T is out of view."""
     try:
-        win = crop_window_for(poses[0], m, K)
+        win = crop_window_for(T, m, K)
     except ValueError:
-        return poses[0]
-    _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=renderer.crop_px)
-    scores = [depth_agreement(renderer.render(m.name, T, K, win)[1], d_obs, tol_m)[0] for T in poses]
-    return poses[int(np.argmax(scores))]
+        return None
+    if not (0 <= win.u < K.width and 0 <= win.v < K.height):
+        return None
+    return win, renderer.render(m.name, T, K, win)[1]
 
 
 # choice: a motion direction the visible surface constrains less than this fraction of the best

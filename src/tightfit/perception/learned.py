@@ -100,11 +100,11 @@ class LearnedTracker(Tracker):
         for it in items:
             name, T, win, _, _, o_d = it
             T_pred = T_cam_prev[name]
-            if self.icp_polish and _moved_too_far(T_pred, T, self.models[name].centre):
-                # A network jump no object makes in a frame (fingers closing beside it). Only
-                # beside the polish: the network alone must be free to catch up after lagging.
-                T = T_pred
             if self.icp_polish:
+                if _moved_too_far(T_pred, T, self.models[name].centre):
+                    # A network jump no object makes in a frame (fingers closing beside it). Only
+                    # beside the polish: the network alone must be free to catch up after lagging.
+                    T = T_pred
                 # Gate (DESIGN.md): ICP is precise when it converges and gross when it does not,
                 # so keep its answer only if the depth agrees better at a tight tolerance. The
                 # frame's prediction competes with the network's answer as ICP's start: the
@@ -114,7 +114,8 @@ class LearnedTracker(Tracker):
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
                 T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
                                        tol_m=POLISH_TOL_M, others=others, keep_start=True,
-                                       remap_degenerate=self.is_carried(name), rivals=[T_pred])
+                                       remap_degenerate=self.is_carried(name),
+                                       rivals=[] if T is T_pred else [T_pred])
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and not _moved_too_far(T_pred, T_icp, self.models[name].centre):
