@@ -408,3 +408,21 @@ def test_icp_starts_from_the_rival_the_depth_image_agrees_with():
         assert np.linalg.norm(T_alone[:3, 3] - T_true[:3, 3]) > 0.01
     finally:
         wc.close()
+
+
+def test_open3d_registration_gives_the_same_pose_for_the_same_input():
+    # Open3D sums ICP terms on TBB threads in a different order each call unless it is held to
+    # one thread; a trial amplifies those last bits into a different outcome for the same seed.
+    from tightfit.perception.pointcloud import open3d, to_o3d
+
+    o3d = open3d()
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(5000, 3)) * [0.05, 0.05, 0.01]
+    target = to_o3d(pts)
+    target.estimate_normals()
+    source = to_o3d(pts[::2] + 0.001)
+    reg = o3d.pipelines.registration
+    poses = {np.asarray(reg.registration_icp(source, target, 0.01, np.eye(4),
+                                             reg.TransformationEstimationPointToPlane()).transformation).tobytes()
+             for _ in range(10)}
+    assert len(poses) == 1

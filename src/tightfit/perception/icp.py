@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tightfit.perception.models import ObjectModel
-from tightfit.perception.pointcloud import backproject, backproject_crop, to_o3d, transform
+from tightfit.perception.pointcloud import backproject, backproject_crop, open3d, to_o3d, transform
 from tightfit.perception.render import CropWindow, PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import inv, make_T, so3_exp, so3_log
 from tightfit.perception.tracker import Tracker, depth_agreement
@@ -63,8 +63,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     rivals: other starting poses (e.g. the carrier's prediction beside a network's estimate);
     ICP starts from whichever of T_prev and these the depth image agrees with best.
     """
-    import open3d as o3d
-
+    o3d = open3d()
     view = _render_in_view(renderer, m, T_prev, K)
     if view is None:
         return T_prev, 0.0, 0.0
@@ -208,8 +207,7 @@ MAX_ICP_STEP_RAD = float(np.radians(10.0))
 
 
 def _register(source, target, estimation):
-    import open3d as o3d
-
+    o3d = open3d()
     return o3d.pipelines.registration.registration_icp(
         source, target, ICP_MAX_CORRESPONDENCE_M, np.eye(4), estimation,
         o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=ICP_ITERATIONS))

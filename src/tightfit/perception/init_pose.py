@@ -14,13 +14,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tightfit.perception.models import ObjectModel, PerceptionError
-from tightfit.perception.pointcloud import backproject, to_o3d, transform
+from tightfit.perception.pointcloud import backproject, open3d, to_o3d, transform
 
 
-def _quiet_open3d() -> None:
-    import open3d as o3d
-
-    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
 from tightfit.perception.se3 import make_T
 from tightfit.robot.interfaces import CameraIntrinsics, RGBDFrame
 
@@ -68,9 +64,7 @@ class InitialPoseEstimator:
 
     def estimate(self, frame: RGBDFrame, K: CameraIntrinsics, T_world_cam: NDArray) -> dict[str, InitResult]:
         """World poses of the models found in this frame (success=False where none fits)."""
-        import open3d as o3d
-
-        _quiet_open3d()
+        o3d = open3d()
         cfg = self.config
         pts_cam = backproject(frame.depth_m, K, cfg.stride)
         if len(pts_cam) < 1000:
@@ -113,8 +107,7 @@ class InitialPoseEstimator:
         return out
 
     def _fit(self, m: ObjectModel, cluster: NDArray, n: NDArray, d0: float) -> tuple[NDArray, float, float]:
-        import open3d as o3d
-
+        o3d = open3d()
         cfg = self.config
         reg = o3d.pipelines.registration
         src = to_o3d(cluster)

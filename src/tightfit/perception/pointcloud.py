@@ -1,6 +1,8 @@
 """Depth images to point clouds (camera frame, OpenCV axes) and Open3D conversions."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -33,8 +35,25 @@ def backproject_crop(depth_crop: NDArray, window, K: CameraIntrinsics) -> NDArra
     return np.column_stack([(uu[m] - K.cx) / K.fx * z, (vv[m] - K.cy) / K.fy * z, z])
 
 
-def to_o3d(points: NDArray, normals: NDArray | None = None):
+@functools.cache
+def open3d():
+    """Open3D, made deterministic and quiet on first use.
+
+    Open3D 0.20 runs its ICP, RANSAC and normal estimation on TBB threads (OMP_NUM_THREADS does
+    not reach them), which sum in a different order from run to run; a trial amplifies those
+    last-bit differences into a different outcome for the same seed. One thread makes the same
+    input give the same pose (measured: 30 identical ICP calls gave 28 distinct results on 2
+    threads, 1 on one).
+    """
     import open3d as o3d
+
+    o3d.utility.set_max_threads(1)
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    return o3d
+
+
+def to_o3d(points: NDArray, normals: NDArray | None = None):
+    o3d = open3d()
 
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
     if normals is not None:
