@@ -11,7 +11,8 @@ import pytest
 
 from tightfit.control.cartesian import CartesianArm
 from tightfit.control.hand_policy import PatternPolicy
-from tightfit.control.servo import PegDropped, ServoContext, rotation_servo, spiral_insertion, translation_servo
+from tightfit.control.servo import (GraspSlipped, PegDropped, ServoContext, rotation_servo, spiral_insertion,
+                                    translation_servo)
 from tightfit.control.tracking import ObjectPose, TrackerLost
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
@@ -242,6 +243,27 @@ def test_spiral_backs_a_tilted_peg_out_of_the_hole() -> None:
                                 backout_tilt_rad=np.radians(4.0))
     assert world.T_world_peg()[2, 3] - world.T_world_hole[2, 3] > 0.025  # lifted back to the rim
     assert world.T_world_peg()[2, 3] > z0
+
+
+def test_spiral_gives_up_on_a_peg_turned_far_in_the_fingers_but_not_on_a_passing_tilt() -> None:
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.035]  # 1 cm over the rim
+    R_turned = tilt_about(np.array([1.0, 0.0]), np.radians(30.0))
+    world.hand.R_palm_peg = lambda: R_turned  # a corner caught on the rim turned it in the hand
+    with pytest.raises(GraspSlipped, match="tilted 30 deg"):
+        spiral_insertion(_ctx(world), 0.001, timeout_s=20, amplitude_rad=0.0, period_s=2, descend_m_s=0.004)
+    assert 3.0 <= world.clock.now() < 5.0  # decided once the tilt held for slipped_s
+
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.035]
+
+    def passing():  # turned for 1 s, then back
+        t = world.clock.now()
+        return R_turned if 0.5 < t < 1.5 else np.eye(3)
+
+    world.hand.R_palm_peg = passing
+    assert not spiral_insertion(_ctx(world), 0.001, timeout_s=6, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                                max_hover_s=0.0)
 
 
 def test_lost_tracker_ends_the_loop_with_a_reason() -> None:

@@ -100,6 +100,20 @@ def test_a_peg_lost_in_the_hand_is_set_down_detected_again_and_inserted() -> Non
     assert r.success, r.reason
 
 
+def test_a_spiral_out_of_time_is_tried_again_from_a_fresh_grasp_while_time_is_left() -> None:
+    import dataclasses
+
+    from tightfit.tasks.insertion import default_config
+
+    # Half a second of spiral cannot seat a peg 25 mm above the floor: every attempt times out.
+    cfg = dataclasses.replace(default_config("large_circle"), spiral_timeout_s=0.5)
+    r = run_trial("large_circle", seed=0, tracker="oracle", config=cfg)
+    names = [name for name, _ in r.phases]
+    assert names.count("spiral") == cfg.recoveries + 1 and names.count("recover") == cfg.recoveries
+    assert names.count("grasp") == cfg.recoveries + 1
+    assert r.reason == "spiral_timeout" and not r.success
+
+
 def test_same_seed_same_trial() -> None:
     a = run_trial("triangle", seed=1, tracker="oracle")
     b = run_trial("triangle", seed=1, tracker="oracle")

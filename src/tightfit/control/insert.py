@@ -17,6 +17,7 @@ from tightfit.control.hand_policy import HandPolicy, LearnedPolicy
 from tightfit.control.planning import Box, JointPlanner, PlanningError, PlanningScene
 from tightfit.control.servo import (
     EventLog,
+    GraspSlipped,
     PegDropped,
     ServoContext,
     manipulation_point,
@@ -43,6 +44,10 @@ HOLE_BLOCK_MARGIN_M = 0.02
 REGRASP_LIFT_M = 0.02
 GRASP_RETRIES = 2  # extra grasps after a miss
 REDETECT_RISE_M = 0.05  # open fingers this far above the grasp are clear of the peg's cluster
+# A spiral that timed out is tried again from a fresh grasp only with this much of the task's time
+# left: setting the peg down, grasping, tilting and reaching the rim again take ~45 s.
+RETRY_MIN_S = 70.0
+DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     log: where phases and hand actions are counted; pass one to keep them when a failure
     (lost track, unreachable hole...) ends the trial with an exception."""
     t_wall = time.perf_counter()
+    deadline = clock.now() + config.timeout_s
     policy = policy or LearnedPolicy()  # the paper's g; PatternPolicy is the hand-written baseline
     axis = narrow_axis(peg.profile) if config.grasp_axis == "narrow" else None
     frame = manipulation_frame(peg.profile, axis)
@@ -254,7 +260,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad, max_actions=config.max_rotation_actions)
         _align_yaw(ctx, symmetry)
         log.phase("spiral", clock.now())
-        seated = spiral_insertion(ctx, config.seated_tol_m, config.spiral_timeout_s, config.spiral_amplitude_rad,
+        timeout = min(config.spiral_timeout_s, deadline - DEADLINE_MARGIN_S - clock.now())
+        seated = spiral_insertion(ctx, config.seated_tol_m, timeout, config.spiral_amplitude_rad,
                                   config.spiral_period_s, config.spiral_descend_m_s,
                                   hover_xy_m=config.spiral_hover_xy_m, max_hover_s=config.spiral_max_hover_s,
                                   backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
@@ -269,23 +276,30 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                 info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o,
                                       "recoveries": recoveries})
 
-    def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception) -> NDArray[np.float64]:
-        """The tracker lost the peg, or sees it where only a drop could have put it: set it down
-        where it first stood (a spot of the table known to be free), let go, rise and detect it
-        afresh. Returns its pose on the table; re-raises err if it is not found."""
+    def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception | None) -> NDArray[np.float64]:
+        """The tracker lost the peg, sees it where only a drop could have put it, sees it turned in
+        the fingers, or the spiral ran out of time (err None): set it down where it first stood (a
+        spot of the table known to be free), let go, rise and detect it afresh. Returns its pose on
+        the table; raises (err, or TrackerLost) if it is not found."""
         log.phase("recover", clock.now())
         if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
             tracker.carry(peg.peg_name, None)
         T_fp = T_flange_peg_held
+        if not isinstance(err, TrackerLost):
+            try:  # still seen in the hand: set it down as it hangs now (it may have turned)
+                T_fp = np.linalg.inv(kin.fk(np.asarray(arm.joint_positions(), dtype=float))) @ peg_pose()
+            except TrackerLost:
+                pass
         if T_fp is not None and not isinstance(err, PegDropped):
-            T = cart.T_cmd()
-            # Flange where the peg, as it hung at the lift, has its bottom 1 cm above that spot
-            # (its tilt in the hand lowers one edge by up to its radius: set down from higher).
-            r = peg.profile.max_width_m / 2
-            p = T_peg_table[:3, 3] + [0.0, 0.0, 0.01 + r] - T[:3, :3] @ T_fp[:3, 3]
+            R = cart.T_cmd()[:3, :3]
+            # Flange where the peg, hanging as T_fp, has its lowest corner 1 cm above that spot.
+            corners = np.vstack([np.column_stack([peg.profile.vertices, np.full(len(peg.profile.vertices), z)])
+                                 for z in (0.0, peg.height_m)])
+            lowest = float(np.min(corners @ (R @ T_fp[:3, :3])[2]))
+            p = T_peg_table[:3, 3] + [0.0, 0.0, 0.01 - lowest] - R @ T_fp[:3, 3]
             try:
-                cart.plan_to(_pose(T[:3, :3], p + [0.0, 0.0, 0.05]))
-                cart.move_to(_pose(T[:3, :3], p), settle_s=0.3)
+                cart.plan_to(_pose(R, p + [0.0, 0.0, 0.05]))
+                cart.move_to(_pose(R, p), settle_s=0.3)
             except (IKError, PlanningError):
                 pass  # cannot get there from here: let go where the hand is and look for it
         hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
@@ -303,18 +317,23 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         if hole_state is None or hole_state.lost:
             names.append(peg.hole_name)
         if not _redetect(tracker, names):
-            raise err
+            raise err if err is not None else TrackerLost(f"{peg.peg_name!r} not found after setting it down")
         return peg_pose()
 
     T_table = T_peg0
     while True:
+        err: Exception | None = None
         try:
-            return attempt(T_table)
-        except (TrackerLost, PegDropped) as err:
+            out = attempt(T_table)
+            if out.seated_by_tracker or recoveries >= config.recoveries or deadline - clock.now() < RETRY_MIN_S:
+                return out
+            # The spiral ran out of time with time to spare: a fresh grasp often goes in.
+        except (TrackerLost, PegDropped, GraspSlipped) as e:
             if recoveries >= config.recoveries:
                 raise
-            recoveries += 1
-            T_table = put_down_and_look(T_table, err)
+            err = e
+        recoveries += 1
+        T_table = put_down_and_look(T_table, err)
 
 
 NOMINAL_HANG_M = 0.12  # flange to the top of a peg held as grasped (the fixed fallback)

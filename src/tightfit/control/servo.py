@@ -22,6 +22,11 @@ class PegDropped(RuntimeError):
     """The tracker sees the peg somewhere it can only be if the hand let it go."""
 
 
+class GraspSlipped(RuntimeError):
+    """The peg is still in the hand but has turned in it so far that it cannot go in (a corner
+    caught on the rim while the hand rotated it): set it down and grasp it again."""
+
+
 @dataclass
 class EventLog:
     """What a trial did, for the results table: phases with their times, and hand actions."""
@@ -155,7 +160,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      yaw_error: Callable[[NDArray, NDArray], float] | None = None,
                      yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5),
                      max_yaw_turn_rad: float = np.radians(10.0), seated_hold_s: float = 0.5,
-                     inside_xy_m: float = 0.005, inside_tilt_rad: float = np.radians(6.0)) -> bool:
+                     inside_xy_m: float = 0.005, inside_tilt_rad: float = np.radians(6.0),
+                     slipped_tilt_rad: float = np.radians(15.0), slipped_s: float = 3.0) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -172,6 +178,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     servoed to, wedges it at 0.25 mm).
     Ends when the tracker sees the peg within seated_tol of full depth, inside the hole (within
     inside_xy of its axis, inside_tilt of upright), for seated_hold_s (True), or on timeout.
+    Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
+    slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
+    snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
     """
     t0 = ctx.clock.now()
     commanded_descent = 0.0
@@ -179,6 +188,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
     yaw_turned = 0.0
     low_since = None
+    tilted_since = None
     backout_t0, backout_depth0, backout_rise = None, 0.0, 0.0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
@@ -212,6 +222,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         xy_err = float(np.hypot(*T_hole_peg[:2, 3]))
         tilt = float(np.arccos(np.clip(T_peg[:3, 2] @ T_hole[:3, 2], -1.0, 1.0)))
         now = ctx.clock.now()
+        if entered or tilt < slipped_tilt_rad:
+            tilted_since = None
+        elif tilted_since is None:
+            tilted_since = now
+        elif now - tilted_since >= slipped_s:
+            raise GraspSlipped(f"peg tilted {np.degrees(tilt):.0f} deg in the hand for {slipped_s:.0f} s")
         if not entered and depth < ctx.hole_depth_m - entered_m:
             entered, best_depth, t_best = True, depth, now
         if entered and depth < best_depth - 0.0005:

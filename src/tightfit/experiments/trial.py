@@ -14,7 +14,7 @@ import numpy as np
 
 from tightfit.control.insert import InsertionAborted, PegModel, insert
 from tightfit.control.planning import PlanningError
-from tightfit.control.servo import EventLog, PegDropped
+from tightfit.control.servo import EventLog, GraspSlipped, PegDropped
 from tightfit.control.tracking import TrackerLost
 from tightfit.geometry.profiles import Profile
 from tightfit.robot.wam import IKError
@@ -142,6 +142,8 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         reason = f"tracker_lost: {err}"
     except PegDropped as err:
         reason = f"drop: {err}"
+    except GraspSlipped as err:
+        reason = f"slipped: {err}"
     except SimulationError:
         reason = "sim_error"
     except (IKError, PlanningError) as err:

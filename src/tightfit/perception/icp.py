@@ -45,7 +45,8 @@ class ICPTracker(Tracker):
 def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RGBDFrame, K,
              stride: int = 2, tol_m: float = 0.006,
              others: list[tuple[str, NDArray]] = (), keep_start: bool = False,
-             remap_degenerate: bool = False, rivals: list[NDArray] = ()) -> tuple[NDArray, float, float]:
+             remap_degenerate: bool = False, rivals: list[NDArray] = (),
+             start_margin: float = 0.0) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
     The model is rendered at T_prev (its visible surface only); observed points inside the
@@ -54,7 +55,9 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     models explain are left out (a peg coming down onto its hole must not fit the hole's top).
     keep_start: T_prev itself competes too, so ICP's answer is kept only where the depth image
     agrees with it better (the gate of a polish after another estimator); then the returned
-    pose is T_prev itself (the same object) when it won.
+    pose is T_prev itself (the same object) when it won. start_margin: by how much more the
+    start must agree to win over ICP's answer (depth agreement hardly tells a converged ICP
+    from a start a millimetre or two off, and the converged ICP is the better of the two).
     remap_degenerate: keep the motion directions the visible surface does not constrain at
     T_prev (worth it only where T_prev is an informed prediction, e.g. from a carrier: a prism
     seen on two faces does not constrain its slide along their common edge either, and without
@@ -114,7 +117,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
         agree, _ = depth_agreement(d_new, d_obs, tol_m)
-        if best is None or agree > best[2]:
+        if best is None or agree > best[2] - (start_margin if best[0] is T_prev else 0.0):
             best = (T_new, float(r.fitness), float(agree))
     return best
 

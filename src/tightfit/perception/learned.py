@@ -28,6 +28,10 @@ DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tra
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
 ICP_RENDER_PX = 96  # the ICP polish renders the model at this crop size (finer than the network's 64)
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
+# choice: the network's answer is kept over ICP's only if the depth agrees with it better by this
+# much (tracker benchmark, carried small circle: 0.94 mm with no margin, 0.56 with 0.05; the
+# triangle, whose gross ICP failures the gate is there for, 1.11 -> 1.30 mm, 1.81 with no gate).
+POLISH_START_MARGIN = 0.05
 # choice: an ICP pose that moved more than this since the previous frame (1/30 s) is the gross
 # failure the gate is there for (seen when the fingers close over a peg: ICP turned it by
 # ~100 deg in one frame); the carried peg moves under ~3 mm and ~1 deg a frame.
@@ -115,7 +119,8 @@ class LearnedTracker(Tracker):
                 T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
                                        tol_m=POLISH_TOL_M, others=others, keep_start=True,
                                        remap_degenerate=self.is_carried(name),
-                                       rivals=[] if T is T_pred else [T_pred])
+                                       rivals=[] if T is T_pred else [T_pred],
+                                       start_margin=POLISH_START_MARGIN)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and not _moved_too_far(T_pred, T_icp, self.models[name].centre):
