@@ -410,6 +410,29 @@ def test_icp_starts_from_the_rival_the_depth_image_agrees_with():
         wc.close()
 
 
+def test_icp_answer_beats_the_kept_start_unless_the_start_agrees_clearly_better():
+    """keep_start with a margin: a start the depth image agrees with no better than by the margin
+    gives way to ICP's answer (here a start 0.8 mm off, which ICP brings closer)."""
+    from tightfit.perception.icp import icp_step
+    from tightfit.perception.render import PriorRenderer
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="pear", seed=0))
+    try:
+        models = list(workcell_models("pear"))
+        cam = wc.robot.camera
+        T_true = inv(cam.T_world_cam) @ wc.ground_truth().T_world_peg()
+        start = T_true.copy()
+        start[:3, 3] += [0.0008, 0.0, 0.0]  # under a millimetre: depth agreement hardly tells
+        renderer, frame = PriorRenderer(models, crop_px=96), cam.latest_frame()
+        T, _, _ = icp_step(renderer, models[0], start, frame, cam.intrinsics, tol_m=0.002, keep_start=True,
+                           start_margin=1.0)
+        assert T is not start and np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 0.0008
+    finally:
+        wc.close()
+
+
 def test_open3d_registration_gives_the_same_pose_for_the_same_input():
     # Open3D sums ICP terms on TBB threads in a different order each call unless it is held to
     # one thread; a trial amplifies those last bits into a different outcome for the same seed.
