@@ -411,9 +411,11 @@ def test_icp_starts_from_the_rival_the_depth_image_agrees_with():
 
 
 def test_icp_answer_beats_the_kept_start_unless_the_start_agrees_clearly_better():
-    """keep_start with a margin: a start the depth image agrees with no better than by the margin
-    gives way to ICP's answer (here a start 0.8 mm off, which ICP brings closer)."""
+    """keep_start with a margin: the true pose as the start agrees a little better than ICP's
+    answer (0.3-0.6 mm off on one noisy frame), so without a margin the start is kept, and with
+    the learned tracker's margin ICP's answer is taken (depth agreement does not resolve that)."""
     from tightfit.perception.icp import icp_step
+    from tightfit.perception.learned import POLISH_START_MARGIN, POLISH_TOL_M
     from tightfit.perception.render import PriorRenderer
     from tightfit.sim.tracking_models import workcell_models
     from tightfit.sim.workcell import Workcell, WorkcellConfig
@@ -422,13 +424,13 @@ def test_icp_answer_beats_the_kept_start_unless_the_start_agrees_clearly_better(
     try:
         models = list(workcell_models("pear"))
         cam = wc.robot.camera
-        T_true = inv(cam.T_world_cam) @ wc.ground_truth().T_world_peg()
-        start = T_true.copy()
-        start[:3, 3] += [0.0008, 0.0, 0.0]  # under a millimetre: depth agreement hardly tells
+        start = inv(cam.T_world_cam) @ wc.ground_truth().T_world_peg()
         renderer, frame = PriorRenderer(models, crop_px=96), cam.latest_frame()
-        T, _, _ = icp_step(renderer, models[0], start, frame, cam.intrinsics, tol_m=0.002, keep_start=True,
-                           start_margin=1.0)
-        assert T is not start and np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 0.0008
+        kw = dict(tol_m=POLISH_TOL_M, keep_start=True)
+        T, _, _ = icp_step(renderer, models[0], start, frame, cam.intrinsics, start_margin=0.0, **kw)
+        assert T is start
+        T, _, _ = icp_step(renderer, models[0], start, frame, cam.intrinsics, start_margin=POLISH_START_MARGIN, **kw)
+        assert T is not start and np.linalg.norm(T[:3, 3] - start[:3, 3]) < 0.001
     finally:
         wc.close()
 
