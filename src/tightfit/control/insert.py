@@ -137,9 +137,17 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             pi1_world = T_peg_table[:3, :2] @ frame.pi_1
             top = T_peg_table[:3, 3] + T_peg_table[:3, 2] * peg.height_m
             p_grasp = top + np.array([0.0, 0.0, below_flange - peg.height_m])
-            R_grasp = _down_with_x(pi1_world)
             hand.set_actuators(openhand.OPEN_COMMAND, 0.3)
-            cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
+            # The hand grasps along pi_1 either way round; the other way keeps the wrist off a
+            # joint limit where the first does not (traced: a triangle at the workspace edge).
+            for k, x in enumerate((pi1_world, -pi1_world)):
+                R_grasp = _down_with_x(x)
+                try:
+                    cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
+                    break
+                except (IKError, PlanningError):
+                    if k == 1:
+                        raise
             cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
             hand.set_actuators(grasp, 1.0)
             log.hand_actions += 1
