@@ -54,3 +54,45 @@ def test_unreachable_pose_raises_ik_error() -> None:
 
     with pytest.raises(IKError):
         JointPlanner(KIN).plan_to_pose(Q_READY, _down([1.6, 0.0, 0.3]))
+
+
+class _ReachesOnlyOneYaw:
+    """A Cartesian arm whose wrist reaches the goal only with its x axis along one direction."""
+
+    def __init__(self, x_dir):
+        self.x_dir, self.calls = np.asarray(x_dir, dtype=float), []
+
+    def plan_to(self, T):
+        from tightfit.robot.wam import IKError
+
+        self.calls.append(T.copy())
+        if T[:3, 0] @ self.x_dir < 0.999:
+            raise IKError("IK target not reached", residual_mm=5.0, residual_mrad=190.0)
+        return 0.01
+
+
+@pytest.mark.parametrize("symmetry, x_dir, reachable", [(100, [0.0, 1.0, 0.0], True),   # circle: 90 deg
+                                                        (3, [-0.5, np.sqrt(3) / 2, 0.0], True),  # 120 deg
+                                                        (3, [0.0, 1.0, 0.0], False)])  # no symmetry gives it
+def test_move_above_the_hole_turns_about_its_axis_by_a_symmetry_when_the_wrist_cannot_reach(symmetry, x_dir,
+                                                                                           reachable):
+    from tightfit.control.insert import _plan_above_hole
+    from tightfit.robot.wam import IKError
+
+    T_hole = np.eye(4)
+    T_hole[:3, 3] = [0.5, 0.1, 0.0]
+    goal = np.eye(4)
+    goal[:3, 3] = [0.52, 0.1, 0.3]  # 2 cm off the axis (the edge target), 30 cm up
+    arm = _ReachesOnlyOneYaw(x_dir)
+    if not reachable:
+        with pytest.raises(IKError):
+            _plan_above_hole(arm, goal, T_hole, symmetry)
+        assert len(arm.calls) == symmetry  # each symmetric turn once (a higher goal cannot help)
+        return
+    _plan_above_hole(arm, goal, T_hole, symmetry)
+    T = arm.calls[-1]
+    # The same approach turned about the hole's axis: same height, same distance from the axis.
+    assert T[2, 3] == pytest.approx(0.3)
+    assert np.linalg.norm(T[:2, 3] - T_hole[:2, 3]) == pytest.approx(0.02)
+    d = (T[:2, 3] - T_hole[:2, 3]) / 0.02
+    assert d @ np.asarray(x_dir)[:2] == pytest.approx(1.0)  # the edge offset turned with the wrist

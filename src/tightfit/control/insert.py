@@ -250,15 +250,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # the outline's symmetry), turning about the vertical through M.
         Rz = _rot_z(-yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
         T_cmd = cart.T_cmd()
-        # The peg's collision spheres are a few millimetres over the hole's block at the goal;
-        # where the tracked hang puts them lower, a goal a little higher still gets there.
-        for k, extra in enumerate((0.0, 0.015, 0.03)):
-            try:
-                cart.plan_to(_pose(Rz @ T_cmd[:3, :3], goal_M + Rz @ (T_cmd[:3, 3] - p_M) + [0.0, 0.0, extra]))
-                break
-            except PlanningError:
-                if k == 2:
-                    raise
+        goal = _pose(Rz @ T_cmd[:3, :3], goal_M + Rz @ (T_cmd[:3, 3] - p_M))
+        _plan_above_hole(cart, goal, T_hole, symmetry)
         log.phase("translation_servo", clock.now())
         translation_servo(ctx, target, delta_c_m=height + config.delta_c_m, gamma_m=config.gamma_m,
                           sigma_m=config.sigma_m)
@@ -342,6 +335,36 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             err = e
         recoveries += 1
         T_table = put_down_and_look(T_table, err)
+
+
+def _plan_above_hole(cart: CartesianArm, goal: NDArray[np.float64], T_hole: NDArray[np.float64],
+                     symmetry: int) -> None:
+    """Planned move of the flange to goal, above the hole with the peg tilted toward its edge.
+
+    The peg's collision spheres are a few millimetres over the hole's block at the goal; where
+    the tracked hang puts them lower, a goal a little higher still gets there. Where the wrist
+    cannot reach the goal (a joint limit: traced on a large and a small circle), the same
+    approach turned about the hole's axis by a symmetry of the outline (any angle for a circle)
+    is the same task for the peg and the hole, and often in reach."""
+    if symmetry >= 12:
+        turns = [0.0, *(sgn * a for a in np.radians([45.0, 90.0, 135.0]) for sgn in (1.0, -1.0)), np.pi]
+    else:
+        turns = sorted((2.0 * np.pi * k / symmetry + np.pi) % (2.0 * np.pi) - np.pi for k in range(symmetry))
+        turns = sorted(turns, key=abs)
+    axis = T_hole[:3, 3]
+    first_error = None
+    for turn in turns:
+        R = _rot_z(turn)
+        T = _pose(R @ goal[:3, :3], axis + R @ (goal[:3, 3] - axis))
+        for extra in (0.0, 0.015, 0.03):
+            try:
+                cart.plan_to(_pose(T[:3, :3], T[:3, 3] + [0.0, 0.0, extra]))
+                return
+            except (IKError, PlanningError) as err:
+                first_error = first_error or err
+                if isinstance(err, IKError):
+                    break  # a higher goal does not bring a joint limit nearer
+    raise first_error
 
 
 NOMINAL_HANG_M = 0.12  # flange to the top of a peg held as grasped (the fixed fallback)
