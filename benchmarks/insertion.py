@@ -53,7 +53,10 @@ def _run(job: dict) -> dict:
         r = {"task": job["task"], "seed": job["seed"], "tracker": job["tracker"], "success": False,
              "reason": f"crash: {type(err).__name__}: {err}", "planning_s": 0.0, "total_s": 0.0, "wall_s": 0.0,
              "hand_actions": 0}
-    return {**job, **{k: r[k] for k in ("success", "reason", "planning_s", "total_s", "wall_s", "hand_actions")}}
+    row = {**job, **{k: r[k] for k in ("success", "reason", "planning_s", "total_s", "wall_s", "hand_actions")}}
+    # How often the controller set the peg down and started over (lost, dropped, turned, out of time).
+    row["recoveries"] = sum(1 for name, _ in r.get("phases", []) if name == "recover")
+    return row
 
 
 def _key(j: dict) -> tuple:
