@@ -124,6 +124,14 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     def peg_pose() -> NDArray[np.float64]:
         return poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
 
+    def flange_seen() -> NDArray[np.float64]:
+        # Where the encoders and the nominal model put the flange (the controller's own knowledge).
+        return kin.fk(np.asarray(arm.joint_positions(), dtype=float))
+
+    def hang_seen() -> NDArray[np.float64]:
+        # The tracked peg in the flange frame: how it hangs in the hand now.
+        return np.linalg.inv(flange_seen()) @ peg_pose()
+
     def attempt(T_peg_table: NDArray[np.float64]) -> InsertionOutcome:
         nonlocal T_flange_peg_held
         # --- grasp along pi_1 and lift -----------------------------------------------------
@@ -199,7 +207,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # Held from here on: a tracker that can use it predicts the peg moving with the hand, as the
         # arm's encoders and its nominal model see the hand move (the controller's own knowledge).
         if hasattr(tracker, "carry"):
-            tracker.carry(peg.peg_name, lambda: kin.fk(np.asarray(arm.joint_positions(), dtype=float)))
+            tracker.carry(peg.peg_name, flange_seen)
         for fraction in (1.0, 0.6, 0.35):  # near the workspace edge the wrist may not reach a full lift
             try:
                 cart.move_by([0.0, 0.0, fraction * config.lift_m])
@@ -210,7 +218,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # where the tracker sees it in the hand (closing fingers can lift a peg by 2-3 cm into the
         # palm; spheres at a fixed depth then reached below it and put a goal over the hole "in
         # collision").
-        T_flange_peg = np.linalg.inv(kin.fk(np.asarray(arm.joint_positions(), dtype=float))) @ peg_pose()
+        T_flange_peg = hang_seen()
         if not _plausible_hang(T_flange_peg, peg.height_m):
             T_flange_peg = _translate(0.0, 0.0, NOMINAL_HANG_M + peg.height_m) @ np.diag([1.0, -1.0, -1.0, 1.0])
         T_flange_peg_held = T_flange_peg
@@ -288,7 +296,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         T_fp = T_flange_peg_held
         if not isinstance(err, TrackerLost):
             try:  # still seen in the hand: set it down as it hangs now (it may have turned)
-                T_fp = np.linalg.inv(kin.fk(np.asarray(arm.joint_positions(), dtype=float))) @ peg_pose()
+                T_fp = hang_seen()
             except TrackerLost:
                 pass
         if T_fp is not None and not isinstance(err, PegDropped):
@@ -349,8 +357,8 @@ def _plan_above_hole(cart: CartesianArm, goal: NDArray[np.float64], T_hole: NDAr
     if symmetry >= 12:
         turns = [0.0, *(sgn * a for a in np.radians([45.0, 90.0, 135.0]) for sgn in (1.0, -1.0)), np.pi]
     else:
-        turns = sorted((2.0 * np.pi * k / symmetry + np.pi) % (2.0 * np.pi) - np.pi for k in range(symmetry))
-        turns = sorted(turns, key=abs)
+        turns = sorted(((2.0 * np.pi * k / symmetry + np.pi) % (2.0 * np.pi) - np.pi for k in range(symmetry)),
+                       key=abs)
     axis = T_hole[:3, 3]
     first_error = None
     for turn in turns:

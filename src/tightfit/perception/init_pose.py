@@ -15,8 +15,6 @@ from numpy.typing import NDArray
 
 from tightfit.perception.models import ObjectModel, PerceptionError
 from tightfit.perception.pointcloud import backproject, open3d, to_o3d, transform
-
-
 from tightfit.perception.se3 import make_T
 from tightfit.robot.interfaces import CameraIntrinsics, RGBDFrame
 

@@ -54,7 +54,6 @@ def open3d():
 
 def to_o3d(points: NDArray, normals: NDArray | None = None):
     o3d = open3d()
-
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
     if normals is not None:
         pc.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=np.float64))
