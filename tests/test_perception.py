@@ -304,6 +304,29 @@ def test_initial_pose_on_the_table_within_5mm_5deg():
         wc.close()
 
 
+def test_initial_pose_does_not_find_a_peg_held_above_the_table():
+    """An object on the table rests on it: the peg lifted 6 cm in the hand (or the fingers left
+    above a peg) is not a peg found on the table, while the hole standing there still is."""
+    from tightfit.perception.init_pose import InitialPoseEstimator
+    from tightfit.sim.scripted import scripted_grasp
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="large_circle", seed=1))
+    try:
+        mover, at, R = scripted_grasp(wc)
+        mover.move_to(at + [0.0, 0.0, 0.06], R, duration_s=2.0)
+        wc.clock.sleep(0.5)
+        assert wc.ground_truth().T_world_peg()[2, 3] > 0.04  # it is up in the hand
+        cam = wc.camera
+        est = InitialPoseEstimator(workcell_models("large_circle")).estimate(cam.latest_frame(), cam.intrinsics,
+                                                                             cam.T_world_cam)
+        assert not est["large_circle"].success
+        assert est["large_circle_hole"].success
+    finally:
+        wc.close()
+
+
 def test_initial_pose_refuses_an_empty_depth_frame(pear_models):
     from tightfit.perception.init_pose import InitialPoseEstimator
 

@@ -100,6 +100,27 @@ def test_a_peg_lost_in_the_hand_is_set_down_detected_again_and_inserted() -> Non
     assert r.success, r.reason
 
 
+class _SeesThePegFallenOver(_LosesThePegOnce):
+    """Loses the peg in the hand; once detected again, reports it lying on its side."""
+
+    lost_from_s = 16.0
+
+    def get_poses(self):
+        poses = dict(super().get_poses())
+        if self.redetected:
+            name = next(n for n in poses if not n.endswith("_hole"))
+            on_side = np.diag([1.0, 0.0, 0.0, 1.0])
+            on_side[1, 2], on_side[2, 1] = -1.0, 1.0  # 90 deg about the peg's x axis
+            poses[name] = dataclasses.replace(poses[name], T_world_obj=poses[name].T_world_obj @ on_side)
+        return poses
+
+
+def test_a_peg_that_fell_over_when_set_down_ends_the_trial_with_a_reason() -> None:
+    r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=_SeesThePegFallenOver)
+    assert r.reason.startswith("aborted: the peg fell over"), r.reason
+    assert not r.success and [name for name, _ in r.phases][-1] == "recover"  # no grasp at it
+
+
 def test_a_spiral_out_of_time_is_tried_again_from_a_fresh_grasp_while_time_is_left() -> None:
     import dataclasses
 

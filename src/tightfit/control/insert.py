@@ -48,6 +48,10 @@ REDETECT_RISE_M = 0.05  # open fingers this far above the grasp are clear of the
 # left: setting the peg down, grasping, tilting and reaching the rim again take ~45 s.
 RETRY_MIN_S = 70.0
 DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
+# choice: an IK miss by more than this is distance, not a wrist limit (those miss by 1-6 mm and
+# a large angle; fallen pegs beyond the arm missed by 56-250 mm)
+OUT_OF_REACH_MM = 20.0
+MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
 
 
 @dataclass(frozen=True)
@@ -153,7 +157,11 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 try:
                     cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
                     break
-                except (IKError, PlanningError):
+                except (IKError, PlanningError) as err:
+                    if k == 1 and isinstance(err, IKError) and err.residual_mm > OUT_OF_REACH_MM:
+                        # A peg that fell or rolled after a drop or a set-down can lie beyond the arm.
+                        raise InsertionAborted(f"peg out of reach where the tracker sees it, at ({p_grasp[0]:.3f}, "
+                                               f"{p_grasp[1]:.3f}) m: {err}") from err
                     if k == 1:
                         raise
             cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
@@ -343,6 +351,12 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             err = e
         recoveries += 1
         T_table = put_down_and_look(T_table, err)
+        tilt = np.degrees(np.arccos(np.clip(T_table[2, 2], -1.0, 1.0)))
+        if tilt > MAX_GRASPABLE_TILT_DEG:
+            # Grasping from above along pi_1 needs the peg standing; trying anyway only spends the
+            # task's time (traced: triangle seed 0 spent 30 s grasping at a peg on its side).
+            raise InsertionAborted(f"the peg fell over when let go: it lies tilted {tilt:.0f} deg, and the hand "
+                                   f"grasps only a standing peg") from err
 
 
 def _plan_above_hole(cart: CartesianArm, goal: NDArray[np.float64], T_hole: NDArray[np.float64],

@@ -3,7 +3,7 @@
 RANSAC plane fit and removal, Euclidean clustering of what stands on the plane, then for each
 (cluster, model): FPFH + RANSAC global registration and an upright yaw sweep as candidates,
 point-to-plane ICP refinement of each, and the best fit kept. Objects are assigned to clusters
-greedily by fit quality. With `upright=True` (objects stand on the table) the result is
+greedily by fit quality; a fit floating above the table is refused. With `upright=True` (objects stand on the table) the result is
 snapped to stand on the fitted plane, which the paper's setting allows.
 """
 from __future__ import annotations
@@ -34,6 +34,10 @@ class InitConfig:
     min_fitness: float = 0.5
     shift_m: float = 0.012
     size_tolerance: float = 0.5  # a cluster's extent must be within this fraction of the model's
+    # An object on the table rests on it: a fit whose lowest point floats higher above the plane
+    # is something else (traced: with the peg not on the table, part of the arm near its base
+    # fitted the peg 0.4 m from where it was, at 2.5 cm up; the controller then reached for it).
+    max_float_m: float = 0.012
     upright: bool = True
     seed: int = 0
 
@@ -90,7 +94,9 @@ class InitialPoseEstimator:
                 full = float(np.linalg.norm(np.ptp(m.vertices, axis=0)))
                 if not (0.35 * full <= extent <= (1.0 + cfg.size_tolerance) * full):
                     continue  # not this object (the hand, another object)
-                T, fit, rmse = self._fit(m, cl, n, d0)
+                T, fit, rmse, lowest = self._fit(m, cl, n, d0)
+                if lowest > cfg.max_float_m:
+                    continue
                 fits.append((fit - rmse / cfg.fit_inlier_m * 0.1, m.name, ci, T, fit, rmse))
         fits.sort(key=lambda f: -f[0])
         out, used = {}, set()
@@ -104,7 +110,8 @@ class InitialPoseEstimator:
                 out[m.name] = InitResult(m.name, np.eye(4), 0.0, np.inf, False)
         return out
 
-    def _fit(self, m: ObjectModel, cluster: NDArray, n: NDArray, d0: float) -> tuple[NDArray, float, float]:
+    def _fit(self, m: ObjectModel, cluster: NDArray, n: NDArray, d0: float) -> tuple[NDArray, float, float, float]:
+        """(world pose, fitness, rmse, height of the fit's lowest point above the plane)."""
         o3d = open3d()
         cfg = self.config
         reg = o3d.pipelines.registration
@@ -156,9 +163,10 @@ class InitialPoseEstimator:
         best = max(results, key=lambda x: x[0])
         _, T_model_world, fit, rmse = best
         T_world_obj = np.linalg.inv(T_model_world)
+        lowest = float(np.min(transform(T_world_obj, m.vertices) @ n + d0))  # before any snap onto the plane
         if cfg.upright:
             T_world_obj = _snap_upright(T_world_obj, m, n, d0)
-        return T_world_obj, float(fit), float(rmse)
+        return T_world_obj, float(fit), float(rmse), lowest
 
 
 def _rz(a: float) -> NDArray:
