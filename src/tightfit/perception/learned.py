@@ -116,12 +116,14 @@ class LearnedTracker(Tracker):
                 # often closer, and an unchecked network step (a peg half inside its hole reads
                 # as a shorter one) slid a peg 6 mm down its axis and lost it.
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
-                # No remapping of poorly constrained directions to the prediction (the ICP
-                # baseline's remap_degenerate): the fingers turning a held peg are not in the
-                # carried prediction, and frozen directions kept a triangle's tilt there (it saw
-                # 8 deg of 25; insertion triangle 1/12 with it, 7/12 without).
+                # Poorly constrained directions stay at the carried prediction only for a round
+                # peg (its side under the palm does not fix its slide along its axis; without
+                # this, large and small circle seed 0 failed). On a prism the frozen directions
+                # included the tilt the fingers gave it, which the prediction does not know (a
+                # triangle seen at 8 deg of 25; insertion triangle 1/12 with it, 7/12 without).
                 T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
                                        tol_m=POLISH_TOL_M, others=others, keep_start=True,
+                                       remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
                                        start_margin=POLISH_START_MARGIN)
                 # The bound is on the motion since the previous frame, not on the correction of
