@@ -327,6 +327,20 @@ def test_initial_pose_does_not_find_a_peg_held_above_the_table():
         wc.close()
 
 
+def test_an_object_stands_on_the_table_not_beyond_its_edge():
+    from tightfit.perception.init_pose import stands_on_table
+
+    gx, gy = np.meshgrid(np.linspace(0.0, 1.0, 101), np.linspace(-0.5, 0.5, 101))
+    table = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    table = table[np.hypot(table[:, 0] - 0.5, table[:, 1]) > 0.03]  # hidden under the peg
+    z_up = np.array([0.0, 0.0, 1.0])
+    a = np.linspace(0.0, 2.0 * np.pi, 40)
+    peg = np.column_stack([0.5 + 0.02 * np.cos(a), 0.02 * np.sin(a), np.full(40, 0.03)])
+    assert stands_on_table(peg, table, z_up, 0.0, 0.03)
+    wall_foot = np.column_stack([np.full(40, -0.4), np.linspace(-0.1, 0.1, 40), np.linspace(0.005, 0.1, 40)])
+    assert not stands_on_table(wall_foot, table, z_up, 0.0, 0.03)
+
+
 def test_initial_pose_refuses_an_empty_depth_frame(pear_models):
     from tightfit.perception.init_pose import InitialPoseEstimator
 

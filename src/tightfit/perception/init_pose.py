@@ -38,6 +38,10 @@ class InitConfig:
     # is something else (traced: with the peg not on the table, part of the arm near its base
     # fitted the peg 0.4 m from where it was, at 2.5 cm up; the controller then reached for it).
     max_float_m: float = 0.012
+    # An object stands on the table: table is seen within this of its footprint (a cluster beyond
+    # the table's edge, e.g. the back wall at the table's height, is not one; traced: a pear
+    # "found" there, 0.9 m behind the arm).
+    table_margin_m: float = 0.03
     upright: bool = True
     seed: int = 0
 
@@ -86,7 +90,9 @@ class InitialPoseEstimator:
         objects = to_o3d(P[keep])
         labels = np.asarray(objects.cluster_dbscan(cfg.cluster_eps_m, 8))
         clusters = [np.asarray(objects.points)[labels == k] for k in range(labels.max() + 1)] if len(labels) else []
-        clusters = [c for c in clusters if len(c) >= cfg.cluster_min_points]
+        table = P[np.asarray(inliers, dtype=np.int64)]
+        clusters = [c for c in clusters if len(c) >= cfg.cluster_min_points
+                    and stands_on_table(c, table, n, d0, cfg.table_margin_m)]
         fits = []  # (score, model name, cluster index, T, fitness, rmse)
         for ci, cl in enumerate(clusters):
             extent = float(np.linalg.norm(np.ptp(cl, axis=0)))
@@ -167,6 +173,21 @@ class InitialPoseEstimator:
         if cfg.upright:
             T_world_obj = _snap_upright(T_world_obj, m, n, d0)
         return T_world_obj, float(fit), float(rmse), lowest
+
+
+def stands_on_table(cluster: NDArray, table: NDArray, n: NDArray, d0: float, margin_m: float) -> bool:
+    """Whether the cluster's footprint (its centre dropped onto the plane n.x + d0 = 0) has table
+    points (the plane's inliers) within its own horizontal radius plus margin_m."""
+    from scipy.spatial import cKDTree
+
+    if not len(table):
+        return False
+    c = cluster.mean(axis=0)
+    foot = c - n * (c @ n + d0)
+    flat = cluster - np.outer(cluster @ n + d0, n)
+    radius = float(np.max(np.linalg.norm(flat - foot, axis=1)))
+    dist, _ = cKDTree(table).query(foot)
+    return bool(dist <= radius + margin_m)
 
 
 def _rz(a: float) -> NDArray:
