@@ -3,8 +3,9 @@
 RANSAC plane fit and removal, Euclidean clustering of what stands on the plane, then for each
 (cluster, model): FPFH + RANSAC global registration and an upright yaw sweep as candidates,
 point-to-plane ICP refinement of each, and the best fit kept. Objects are assigned to clusters
-greedily by fit quality; a fit floating above the table is refused. With `upright=True` (objects stand on the table) the result is
-snapped to stand on the fitted plane, which the paper's setting allows.
+greedily by fit quality. Only what stands on the table counts: a cluster with no table seen
+around it, or a fit floating above the plane, is refused. With `upright=True` (objects stand on
+the table) the result is snapped to stand on the fitted plane, which the paper's setting allows.
 """
 from __future__ import annotations
 
