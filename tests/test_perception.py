@@ -337,8 +337,16 @@ def test_an_object_stands_on_the_table_not_beyond_its_edge():
     a = np.linspace(0.0, 2.0 * np.pi, 40)
     peg = np.column_stack([0.5 + 0.02 * np.cos(a), 0.02 * np.sin(a), np.full(40, 0.03)])
     assert stands_on_table(peg, table, z_up, 0.0, 0.03)
-    wall_foot = np.column_stack([np.full(40, -0.4), np.linspace(-0.1, 0.1, 40), np.linspace(0.005, 0.1, 40)])
-    assert not stands_on_table(wall_foot, table, z_up, 0.0, 0.03)
+    rng = np.random.default_rng(0)
+    wall_foot = np.column_stack([-0.4 + rng.uniform(-0.003, 0.003, 40), np.linspace(-0.1, 0.1, 40),
+                                 np.linspace(0.005, 0.1, 40)])
+    assert not stands_on_table(wall_foot, table, z_up, 0.0, 0.03)  # beyond the table's edge
+    # The wall's strip at the table's height fits the plane too: inliers, but only along the wall.
+    strip = np.column_stack([-0.4 + rng.uniform(-0.003, 0.003, 60), np.linspace(-0.3, 0.3, 60), np.zeros(60)])
+    assert not stands_on_table(wall_foot, np.vstack([table, strip]), z_up, 0.0, 0.03)
+    # A peg whose shadow hides the table on one side still stands on it.
+    shadowed = table[~((table[:, 0] > 0.5) & (np.abs(table[:, 1]) < 0.03) & (table[:, 0] < 0.6))]
+    assert stands_on_table(peg, shadowed, z_up, 0.0, 0.03)
 
 
 def test_initial_pose_refuses_an_empty_depth_frame(pear_models):

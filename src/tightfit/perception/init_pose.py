@@ -39,9 +39,9 @@ class InitConfig:
     # is something else (traced: with the peg not on the table, part of the arm near its base
     # fitted the peg 0.4 m from where it was, at 2.5 cm up; the controller then reached for it).
     max_float_m: float = 0.012
-    # An object stands on the table: table is seen within this of its footprint (a cluster beyond
-    # the table's edge, e.g. the back wall at the table's height, is not one; traced: a pear
-    # "found" there, 0.9 m behind the arm).
+    # An object stands on the table: table is seen around it, within this of its footprint (the
+    # back wall's foot at the table's height is not one; traced: a pear "found" there, 0.9 m
+    # behind the arm).
     table_margin_m: float = 0.03
     upright: bool = True
     seed: int = 0
@@ -177,8 +177,11 @@ class InitialPoseEstimator:
 
 
 def stands_on_table(cluster: NDArray, table: NDArray, n: NDArray, d0: float, margin_m: float) -> bool:
-    """Whether the cluster's footprint (its centre dropped onto the plane n.x + d0 = 0) has table
-    points (the plane's inliers) within its own horizontal radius plus margin_m."""
+    """Whether table (the plane's inliers) is seen around the cluster's footprint: within its own
+    horizontal radius plus margin_m of its centre dropped onto the plane n.x + d0 = 0, and
+    reaching past half that radius in at least three of four directions (the fourth may be the
+    object's shadow). A wall's foot has inliers too, the strip of it at the table's height, but
+    only along the wall."""
     from scipy.spatial import cKDTree
 
     if not len(table):
@@ -187,8 +190,14 @@ def stands_on_table(cluster: NDArray, table: NDArray, n: NDArray, d0: float, mar
     foot = c - n * (c @ n + d0)
     flat = cluster - np.outer(cluster @ n + d0, n)
     radius = float(np.max(np.linalg.norm(flat - foot, axis=1)))
-    dist, _ = cKDTree(table).query(foot)
-    return bool(dist <= radius + margin_m)
+    near = table[cKDTree(table).query_ball_point(foot, radius + margin_m)] - foot
+    if len(near) == 0:
+        return False
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    reach = [np.max(near @ e) for e in (e1, -e1, e2, -e2)]
+    return sum(r > radius / 2 for r in reach) >= 3
 
 
 def _rz(a: float) -> NDArray:
