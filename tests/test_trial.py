@@ -141,6 +141,26 @@ def test_same_seed_same_trial() -> None:
     assert (a.success, a.reason, a.total_s, a.hand_actions, a.depth_mm) == (b.success, b.reason, b.total_s, b.hand_actions, b.depth_mm)
 
 
+def test_recording_a_video_does_not_change_the_frames_a_tracker_sees(tmp_path) -> None:
+    """A camera frame is rendered on its first request: a video recorder must take the frame the
+    tracker asked for, not render one earlier (which changed a learned trial from 80.6 s to 56.2 s)."""
+    from tightfit.experiments.render import attach_video
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="large_circle", seed=0))
+    try:
+        cam = wc.camera
+        asked = []
+        wc.add_observer(lambda w: asked.append(cam.latest_frame().time_s), 0.25 / cam.frame_rate_hz)  # a tracker
+        writer = attach_video(wc, tmp_path / "v.gif")
+        wc.step_for(0.5)
+        writer.close()
+        assert writer.n_frames >= 4
+        assert cam.frames_rendered == len(set(asked))  # every frame rendered was one the tracker asked for
+    finally:
+        wc.close()
+
+
 def test_controller_never_reads_ground_truth(monkeypatch) -> None:
     """Every ground-truth read during a trial comes from the evaluator or the oracle tracker."""
     import inspect

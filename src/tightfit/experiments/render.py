@@ -49,7 +49,12 @@ def attach_video(wc: Workcell, path, tracker=None, fps: float = VIDEO_FPS) -> Vi
     edges = {}
 
     def record(w: Workcell) -> None:
-        img = np.array(cam.latest_frame().rgb)
+        # The tracker's own frame where it has one (at most a tick old): a frame is rendered on its
+        # first request, and asking first would move the instant its image shows.
+        frame = cam.last_rendered_frame()
+        if frame is None or w.clock.now() - frame.time_s > 2.0 / cam.frame_rate_hz:
+            frame = cam.latest_frame()  # nobody else renders (the oracle): render one
+        img = np.array(frame.rgb)
         if tracker is not None and hasattr(tracker, "current_poses"):
             for name, pose in tracker.current_poses().items():
                 model = tracker.models[name]

@@ -415,6 +415,12 @@ class SimCamera(Camera):
         self._cached_tick, self._cached_frame = tick, frame
         return frame
 
+    def last_rendered_frame(self) -> RGBDFrame | None:
+        """The newest frame already rendered, without rendering one (for videos: a recorder that
+        asked first would pick the instant the tracker's image shows, and a trial recorded on
+        video would differ from the same trial without; traced: 56.2 s against 80.6 s)."""
+        return self._cached_frame
+
     def render_rgbd(self) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
         """Noise-free RGB and depth (m along the optical axis, 0 = no surface) of the state now."""
         if self._renderer is None:
