@@ -158,12 +158,13 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                     cart.plan_to(_pose(R_grasp, p_grasp + [0.0, 0.0, 0.08]))
                     break
                 except (IKError, PlanningError) as err:
-                    if k == 1 and isinstance(err, IKError) and err.residual_mm > OUT_OF_REACH_MM:
+                    if k == 0:
+                        continue
+                    if isinstance(err, IKError) and err.residual_mm > OUT_OF_REACH_MM:
                         # A peg that fell or rolled after a drop or a set-down can lie beyond the arm.
                         raise InsertionAborted(f"peg out of reach where the tracker sees it, at ({p_grasp[0]:.3f}, "
                                                f"{p_grasp[1]:.3f}) m: {err}") from err
-                    if k == 1:
-                        raise
+                    raise
             cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
             hand.set_actuators(grasp, 1.0)
             log.hand_actions += 1
