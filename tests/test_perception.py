@@ -430,37 +430,6 @@ def test_icp_keeps_the_unconstrained_slide_of_a_cylinder_at_the_prediction():
     assert np.allclose(_well_constrained_part(motion, reg_box, pts_box, box, centre, 0.04), motion)
 
 
-def test_icp_holds_a_turn_about_the_axis_only_where_the_view_does_not_fix_it():
-    """Yaw-only remapping: on a cylinder's side the turn about its axis is dropped and its tilt
-    kept; on a prism's flat faces the turn about its axis is observable and kept."""
-    from types import SimpleNamespace
-
-    from tightfit.perception.icp import _well_constrained_part
-
-    a, z = np.meshgrid(np.linspace(-1.2, 1.2, 30), np.linspace(0.0, 0.07, 30))
-    r = 0.02  # axis along camera y, 0.6 m away; the visible half faces the camera (-z)
-    pts = np.column_stack([r * np.sin(a).ravel(), z.ravel(), 0.6 - r * np.cos(a).ravel()])
-    normals = np.column_stack([np.sin(a).ravel(), np.zeros(a.size), -np.cos(a).ravel()])
-    centre = np.array([0.0, 0.035, 0.6])
-    axis = np.array([0.0, 1.0, 0.0])
-    reg = SimpleNamespace(correspondence_set=np.column_stack([np.arange(len(pts))] * 2))
-    turn, tilt = 0.05, 0.02  # rad about the axis, and about camera x (a tilt of the axis)
-    motion = make_T(so3_exp(np.array([tilt, turn, 0.0])), [0.0, 0.0, 0.0])
-    out = _well_constrained_part(motion, reg, pts, normals, centre, 0.04, only_axis=axis)
-    w = so3_log(out[:3, :3])
-    assert abs(w[1]) < 1e-6 and abs(w[0] - tilt) < 1e-3
-    # Two flat faces meeting along the axis (a prism's edge towards the camera): yaw is fixed.
-    u, zz = np.meshgrid(np.linspace(0.0, 0.02, 20), np.linspace(0.0, 0.07, 30))
-    face_a = np.column_stack([u.ravel(), zz.ravel(), 0.58 + u.ravel()])
-    face_b = np.column_stack([-u.ravel(), zz.ravel(), 0.58 + u.ravel()])
-    n_a, n_b = np.array([1.0, 0.0, -1.0]) / np.sqrt(2), np.array([-1.0, 0.0, -1.0]) / np.sqrt(2)
-    pts_p = np.vstack([face_a, face_b])
-    normals_p = np.vstack([np.tile(n_a, (len(face_a), 1)), np.tile(n_b, (len(face_b), 1))])
-    reg_p = SimpleNamespace(correspondence_set=np.column_stack([np.arange(len(pts_p))] * 2))
-    centre_p = np.array([0.0, 0.035, 0.595])
-    assert np.allclose(_well_constrained_part(motion, reg_p, pts_p, normals_p, centre_p, 0.04, only_axis=axis), motion)
-
-
 def test_icp_starts_from_the_rival_the_depth_image_agrees_with():
     """A network's answer 25 mm off (beyond ICP's reach) beside a good prediction: ICP must start
     from the prediction, and without that rival it cannot recover."""

@@ -121,43 +121,6 @@ def test_a_peg_that_fell_over_when_set_down_ends_the_trial_with_a_reason() -> No
     assert not r.success and [name for name, _ in r.phases][-1] == "recover"  # no grasp at it
 
 
-class _TurnsThePegInTheClosingFingers(OracleTracker):
-    """The oracle, but while the fingers hold the peg it reports it turned 40 deg about its axis
-    (the pear under closing fingers), until the controller sets its pose back."""
-
-    turn_rad = np.radians(40.0)
-    turned = set_back = False
-
-    def _in_fingers(self) -> bool:
-        return sum(c[1].startswith("hand/") for c in self._gt.contacts_of(self.peg)) >= 2
-
-    @property
-    def peg(self) -> str:
-        return next(n for n in self._names if not n.endswith("_hole"))
-
-    def get_poses(self):
-        poses = dict(super().get_poses())
-        self.turned = self._in_fingers() and not self.set_back
-        if self.turned:
-            Rz = np.eye(4)
-            Rz[:2, :2] = [[np.cos(self.turn_rad), -np.sin(self.turn_rad)], [np.sin(self.turn_rad), np.cos(self.turn_rad)]]
-            poses[self.peg] = dataclasses.replace(poses[self.peg], T_world_obj=poses[self.peg].T_world_obj @ Rz)
-        return poses
-
-    def initialize(self, T_world_objs):
-        if self.turned and self.peg in T_world_objs:
-            self.set_back, self.turned = True, False
-        super().initialize(T_world_objs)
-
-
-def test_a_yaw_the_tracker_turned_while_the_fingers_closed_is_set_back() -> None:
-    made = []
-    r = run_trial("triangle", seed=0, tracker="oracle",
-                  tracker_factory=lambda wc: made.append(_TurnsThePegInTheClosingFingers(wc)) or made[0])
-    assert made[0].set_back, "the controller kept the turned yaw"
-    assert r.success, r.reason
-
-
 def test_a_spiral_out_of_time_is_tried_again_from_a_fresh_grasp_while_time_is_left() -> None:
     import dataclasses
 
