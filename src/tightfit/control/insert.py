@@ -51,9 +51,6 @@ DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
 # choice: an IK miss by more than this is distance, not a wrist limit (those miss by 1-6 mm and
 # a large angle; fallen pegs beyond the arm missed by 56-250 mm)
 OUT_OF_REACH_MM = 20.0
-# choice: a closing grasp turns a standing peg about its axis by a few degrees (the oracle's
-# trials); a tracker that says more lost the yaw under the fingers
-MAX_YAW_TURN_IN_CLOSE_DEG = 10.0
 MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
 
 
@@ -127,7 +124,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     base_spheres = list(planner.scene.tool_spheres)
     T_flange_peg_held = None  # how the current attempt's peg hangs in the hand (flange frame)
     recoveries = 0
-    yaw_restores = 0  # grasps after which the tracker's yaw was set back to the one seen before closing
 
     def peg_pose() -> NDArray[np.float64]:
         return poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
@@ -139,24 +135,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     def hang_seen() -> NDArray[np.float64]:
         # The tracked peg in the flange frame: how it hangs in the hand now.
         return np.linalg.inv(flange_seen()) @ peg_pose()
-
-    def _restore_yaw_after_close(T_flange_peg_open: NDArray[np.float64] | None) -> None:
-        # Closing fingers hide most of a peg's side, and on a nearly round outline (the pear) the
-        # tracker then turned it about its axis by up to 65 deg while it stood still in the hand
-        # (traced: learned tracker, pear seed 11); the arm then matched the hole's yaw to that.
-        # A closing grasp does not turn a standing peg about its axis by that much, so the yaw
-        # seen just before closing (in the flange frame, which the lift only translates) holds.
-        nonlocal yaw_restores
-        initialize = getattr(tracker, "initialize", None)
-        if T_flange_peg_open is None or symmetry >= 12 or initialize is None:
-            return
-        T_hang = hang_seen()
-        yaw = yaw_error_rad(T_hang[:3, :3], T_flange_peg_open[:3, :3], symmetry)
-        if abs(yaw) <= np.radians(MAX_YAW_TURN_IN_CLOSE_DEG):
-            return
-        T_fixed = flange_seen() @ T_hang @ _pose(_rot_z(-yaw), [0.0, 0.0, 0.0])
-        initialize({peg.peg_name: T_fixed})
-        yaw_restores += 1
 
     def attempt(T_peg_table: NDArray[np.float64]) -> InsertionOutcome:
         nonlocal T_flange_peg_held
@@ -188,14 +166,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                                f"{p_grasp[1]:.3f}) m: {err}") from err
                     raise
             cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
-            close()
-
-        def close() -> None:
-            nonlocal seen_before_close
-            try:  # the peg still stands free: the tracker's last clear view of its yaw
-                seen_before_close = hang_seen()
-            except TrackerLost:
-                seen_before_close = None
             hand.set_actuators(grasp, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)
@@ -208,7 +178,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             cart.move_by([0.0, 0.0, rise_m], settle_s=0.3)
             return _redetect(tracker, [peg.peg_name])
 
-        seen_before_close = None
         approach_and_close(T_peg_table)
         # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
         # see with the tracker where the peg sits relative to where the nominal model says the palm
@@ -239,10 +208,11 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 error[:2] += peg_pose()[:2, 3] - p_held[:2]
             cart.move_by([error[0], error[1], 0.0], settle_s=0.3)
             cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5)
-            close()
+            hand.set_actuators(grasp, 1.0)
+            log.hand_actions += 1
+            clock.sleep(0.3)
         else:
             raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
-        _restore_yaw_after_close(seen_before_close)
         # Held from here on: a tracker that can use it predicts the peg moving with the hand, as the
         # arm's encoders and its nominal model see the hand move (the controller's own knowledge).
         if hasattr(tracker, "carry"):
@@ -322,7 +292,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
                                 info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o,
-                                      "recoveries": recoveries, "yaw_restores": yaw_restores})
+                                      "recoveries": recoveries})
 
     def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception | None) -> NDArray[np.float64]:
         """The tracker lost the peg, sees it where only a drop could have put it, sees it turned in

@@ -45,7 +45,7 @@ class ICPTracker(Tracker):
 def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RGBDFrame, K,
              stride: int = 2, tol_m: float = 0.006,
              others: list[tuple[str, NDArray]] = (), keep_start: bool = False,
-             remap_degenerate: bool | str = False, rivals: list[NDArray] = (),
+             remap_degenerate: bool = False, rivals: list[NDArray] = (),
              start_margin: float = 0.0) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
@@ -62,8 +62,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     T_prev (worth it only where T_prev is an informed prediction, e.g. from a carrier: a prism
     seen on two faces does not constrain its slide along their common edge either, and without
     a prediction ICP's edge effects track that slide better than a frozen guess; measured on
-    the triangle, 1.6 -> 9.7 mm). "yaw": only the turn about the object's own axis, if poorly
-    constrained, stays at T_prev.
+    the triangle, 1.6 -> 9.7 mm).
     rivals: other starting poses (e.g. the carrier's prediction beside a network's estimate);
     ICP starts from whichever of T_prev and these the depth image agrees with best.
     """
@@ -113,9 +112,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
         motion = inv(np.asarray(r.transformation))
-        if remap_degenerate == "yaw":
-            motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m, only_axis=T_prev[:3, 2])
-        elif remap_degenerate:
+        if remap_degenerate:
             motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m)
         T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
@@ -139,15 +136,10 @@ def _render_in_view(renderer: PriorRenderer, m: ObjectModel, T: NDArray, K):
 # choice: a motion direction the visible surface constrains less than this fraction of the best
 # one is left at the prediction (a round peg's side under the palm does not fix its axial slide)
 DEGENERATE_RATIO = 0.02
-# choice: the turn about a held prism's axis counts as unconstrained below this fraction (carried
-# in the tracker benchmark's sequence, seed 0: the pear's yaw gives 0.021-0.027 of the strongest
-# direction (5th-95th percentile), the triangle's 0.079-0.099; the learned tracker turned the
-# pear by 30-65 deg about its axis in the hand while the tracker's tilt stayed within 1 deg)
-YAW_DEGENERATE_RATIO = 0.05
 
 
 def _well_constrained_part(motion: NDArray, reg, model_pts: NDArray, normals: NDArray, centre: NDArray,
-                           radius_m: float, only_axis: NDArray | None = None) -> NDArray:
+                           radius_m: float) -> NDArray:
     """The ICP motion with its poorly constrained directions removed (solution remapping).
 
     The point-to-plane information matrix of the final correspondences, for a motion about the
@@ -159,22 +151,13 @@ def _well_constrained_part(motion: NDArray, reg, model_pts: NDArray, normals: ND
         return motion
     q, n = model_pts[corr[:, 1]] - centre, normals[corr[:, 1]]
     J = np.hstack([np.cross(q, n) / radius_m, n])
-    H = J.T @ J
-    w, V = np.linalg.eigh(H)
+    w, V = np.linalg.eigh(J.T @ J)
+    good = V[:, w > DEGENERATE_RATIO * w[-1]]
+    if good.shape[1] == 6:
+        return motion
     R, t = motion[:3, :3], motion[:3, 3]
     xi = np.concatenate([so3_log(R) * radius_m, R @ centre + t - centre])
-    if only_axis is not None:
-        # Only the turn about the object's own axis is judged (a peg the fingers hold cannot
-        # turn about it, while its tilt in the fingers must stay free).
-        d = np.concatenate([only_axis / np.linalg.norm(only_axis), np.zeros(3)])
-        if d @ H @ d >= YAW_DEGENERATE_RATIO * w[-1]:
-            return motion
-        xi = xi - (xi @ d) * d
-    else:
-        good = V[:, w > DEGENERATE_RATIO * w[-1]]
-        if good.shape[1] == 6:
-            return motion
-        xi = good @ (good.T @ xi)
+    xi = good @ (good.T @ xi)
     R2 = so3_exp(xi[:3] / radius_m)
     return make_T(R2, xi[3:] + centre - R2 @ centre)
 

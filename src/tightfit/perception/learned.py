@@ -116,9 +116,14 @@ class LearnedTracker(Tracker):
                 # often closer, and an unchecked network step (a peg half inside its hole reads
                 # as a shorter one) slid a peg 6 mm down its axis and lost it.
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
+                # Poorly constrained directions stay at the carried prediction only for a round
+                # peg (its side under the palm does not fix its slide along its axis; without
+                # this, large and small circle seed 0 failed). On a prism the frozen directions
+                # included the tilt the fingers gave it, which the prediction does not know (a
+                # triangle seen at 8 deg of 25; insertion triangle 1/12 with it, 7/12 without).
                 T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
                                        tol_m=POLISH_TOL_M, others=others, keep_start=True,
-                                       remap_degenerate=self._remap(name),
+                                       remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
                                        start_margin=POLISH_START_MARGIN)
                 # The bound is on the motion since the previous frame, not on the correction of
@@ -130,18 +135,6 @@ class LearnedTracker(Tracker):
             agree, _ = depth_agreement(d_new, o_d)
             out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
         return out
-
-    def _remap(self, name: str) -> bool | str:
-        # Which poorly constrained directions of a carried object stay at the carried prediction:
-        # all of them for a round peg (its side under the palm does not fix its slide along its
-        # axis; without this, large and small circle seed 0 failed); for a prism only the turn
-        # about its own axis, which the fingers cannot give it (a nearly round outline, the pear,
-        # was turned 30-65 deg by ICP under the fingers). Freezing every poorly constrained
-        # direction of a prism froze the tilt the fingers gave it, which the prediction does not
-        # know (a triangle seen at 8 deg of 25; insertion triangle 1/12 with it, 7/12 without).
-        if not self.is_carried(name):
-            return False
-        return True if self.models[name].axis_symmetric else "yaw"
 
 
 def _moved_too_far(T_from: NDArray, T_to: NDArray, centre: NDArray) -> bool:
