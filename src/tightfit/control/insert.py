@@ -124,6 +124,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     base_spheres = list(planner.scene.tool_spheres)
     T_flange_peg_held = None  # how the current attempt's peg hangs in the hand (flange frame)
     recoveries = 0
+    let_go = ""  # how the last recovery let the peg go, for the reason a trial ends with
 
     def peg_pose() -> NDArray[np.float64]:
         return poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
@@ -302,10 +303,13 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         log.phase("recover", clock.now())
         if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
             tracker.carry(peg.peg_name, None)
-        T_fp = T_flange_peg_held
+        nonlocal let_go
+        T_fp, let_go = T_flange_peg_held, "unseen in the hand"
         if not isinstance(err, TrackerLost):
             try:  # still seen in the hand: set it down as it hangs now (it may have turned)
                 T_fp = hang_seen()
+                tilt_seen = np.degrees(np.arccos(np.clip((flange_seen() @ T_fp)[2, 2], -1.0, 1.0)))
+                let_go = f"held {tilt_seen:.0f} deg from upright as the tracker saw it"
             except TrackerLost:
                 pass
         if T_fp is not None and not isinstance(err, PegDropped):
@@ -356,8 +360,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         if tilt > MAX_GRASPABLE_TILT_DEG:
             # Grasping from above along pi_1 needs the peg standing; trying anyway only spends the
             # task's time (traced: triangle seed 0 spent 30 s grasping at a peg on its side).
-            raise InsertionAborted(f"the peg fell over when let go: it lies tilted {tilt:.0f} deg, and the hand "
-                                   f"grasps only a standing peg") from err
+            raise InsertionAborted(f"the peg fell over when let go ({let_go}, after {type(err).__name__ if err else 'a spiral timeout'}): "
+                                   f"it lies tilted {tilt:.0f} deg, and the hand grasps only a standing peg") from err
 
 
 def _plan_above_hole(cart: CartesianArm, goal: NDArray[np.float64], T_hole: NDArray[np.float64],
