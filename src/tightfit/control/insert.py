@@ -124,7 +124,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     base_spheres = list(planner.scene.tool_spheres)
     T_flange_peg_held = None  # how the current attempt's peg hangs in the hand (flange frame)
     recoveries = 0
-    let_go = ""  # how the last recovery let the peg go, for the reason a trial ends with
 
     def peg_pose() -> NDArray[np.float64]:
         return poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
@@ -295,21 +294,20 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                 info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o,
                                       "recoveries": recoveries})
 
-    def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception | None) -> NDArray[np.float64]:
+    def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception | None) -> tuple[NDArray[np.float64], str]:
         """The tracker lost the peg, sees it where only a drop could have put it, sees it turned in
         the fingers, or the spiral ran out of time (err None): set it down where it first stood (a
         spot of the table known to be free), let go, rise and detect it afresh. Returns its pose on
-        the table; raises (err, or TrackerLost) if it is not found."""
+        the table and how it was let go (for the reason a trial ends with); raises (err, or
+        TrackerLost) if it is not found."""
         log.phase("recover", clock.now())
         if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
             tracker.carry(peg.peg_name, None)
-        nonlocal let_go
         T_fp, let_go = T_flange_peg_held, "unseen in the hand"
         if not isinstance(err, TrackerLost):
             try:  # still seen in the hand: set it down as it hangs now (it may have turned)
                 T_fp = hang_seen()
-                tilt_seen = np.degrees(np.arccos(np.clip((flange_seen() @ T_fp)[2, 2], -1.0, 1.0)))
-                let_go = f"held {tilt_seen:.0f} deg from upright as the tracker saw it"
+                let_go = f"held {_tilt_deg(flange_seen() @ T_fp):.0f} deg from upright as the tracker saw it"
             except TrackerLost:
                 pass
         if T_fp is not None and not isinstance(err, PegDropped):
@@ -340,7 +338,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             names.append(peg.hole_name)
         if not _redetect(tracker, names):
             raise err if err is not None else TrackerLost(f"{peg.peg_name!r} not found after setting it down")
-        return peg_pose()
+        return peg_pose(), let_go
 
     T_table = T_peg0
     while True:
@@ -355,8 +353,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 raise
             err = e
         recoveries += 1
-        T_table = put_down_and_look(T_table, err)
-        tilt = np.degrees(np.arccos(np.clip(T_table[2, 2], -1.0, 1.0)))
+        T_table, let_go = put_down_and_look(T_table, err)
+        tilt = _tilt_deg(T_table)
         if tilt > MAX_GRASPABLE_TILT_DEG:
             # Grasping from above along pi_1 needs the peg standing; trying anyway only spends the
             # task's time (traced: triangle seed 0 spent 30 s grasping at a peg on its side).
@@ -413,6 +411,11 @@ def _redetect(tracker: PoseTracker, names: list[str]) -> bool:
         return True
     found = reinitialize(names)
     return all(found.get(n, False) for n in names)
+
+
+def _tilt_deg(T_world_peg: NDArray[np.float64]) -> float:
+    """How far the peg's axis leans from the vertical, in degrees."""
+    return float(np.degrees(np.arccos(np.clip(T_world_peg[2, 2], -1.0, 1.0))))
 
 
 def _rot_z(a: float) -> NDArray[np.float64]:
