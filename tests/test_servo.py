@@ -147,6 +147,39 @@ def test_rotation_servo_reaches_a_tilt(axis) -> None:
     assert np.degrees(np.arccos(world.T_world_peg()[:3, 2] @ target)) <= 1.0
 
 
+def test_rotation_servo_holds_the_hand_while_the_peg_does_not_follow() -> None:
+    """A jammed peg (it stays put whatever the tendons do): the hand stops winding its command up
+    after a few actions, the relief is asked for, and the loop gives up after max_hold_s."""
+    world = FakeWorld()
+    world.hand.R_palm_peg = lambda: np.eye(3)
+    ctx = _ctx(world)
+    a0 = world.hand.commanded()
+    target = tilt_about([1.0, 0.0], np.radians(10)) @ np.array([0.0, 0.0, 1.0])
+    relieved = []
+    t0 = world.clock.now()
+    err = rotation_servo(ctx, lambda T_peg, T_hole: target, tol_rad=np.radians(1.0), max_actions=120,
+                         stall_actions=5, max_hold_s=2.0, relieve=lambda: relieved.append(world.clock.now()))
+    assert np.degrees(err) == pytest.approx(10.0, abs=0.1)
+    assert ctx.log.hand_actions == 5  # five actions, none followed: then it holds
+    assert len(relieved) == 20  # 2 s of holding at one relief per 0.1 s action
+    assert world.clock.now() - t0 == pytest.approx(2.5, abs=0.05)
+    # 5 actions of at most 0.35 rad/s for 0.1 s: the wound-up command stays small
+    assert np.linalg.norm(world.hand.commanded() - a0) < 5 * 0.035 * 2.0
+
+
+def test_rotation_servo_turns_on_once_the_relief_frees_the_peg() -> None:
+    world = FakeWorld()
+    rolling = world.hand.R_palm_peg
+    relieved = []
+    world.hand.R_palm_peg = lambda: rolling() if len(relieved) >= 3 else np.eye(3)
+    ctx = _ctx(world)
+    target = tilt_about([1.0, 0.0], np.radians(10)) @ np.array([0.0, 0.0, 1.0])
+    err = rotation_servo(ctx, lambda T_peg, T_hole: target, tol_rad=np.radians(1.0), max_actions=120,
+                         relieve=lambda: relieved.append(1))
+    assert len(relieved) == 3
+    assert err <= np.radians(1.0)
+
+
 def test_translation_servo_aligns_despite_the_arm_error() -> None:
     world = FakeWorld()
     ctx = _ctx(world)

@@ -51,6 +51,7 @@ DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
 # choice: an IK miss by more than this is distance, not a wrist limit (those miss by 1-6 mm and
 # a large angle; fallen pegs beyond the arm missed by 56-250 mm)
 OUT_OF_REACH_MM = 20.0
+RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hole by this per action
 MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
 
 
@@ -275,7 +276,21 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
 
         # --- rotate upright to beta_f (Alg. 2), then spiral until seated --------------------------
         log.phase("rotate_beta_f", clock.now())
-        rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad, max_actions=config.max_rotation_actions)
+        eased = [0.0]
+
+        def ease_push() -> None:
+            # The peg's edge is pressed into the hole (delta_c): where it jams, rise a little so
+            # the fingers can turn it (bounded, the edge must stay below the rim).
+            if eased[0] < config.rotation_max_ease_m:
+                try:
+                    cart.move_by([0.0, 0.0, RELIEF_STEP_M], block=False)
+                except IKError:  # at a wrist limit: the hold alone must do
+                    eased[0] = config.rotation_max_ease_m
+                    return
+                eased[0] += RELIEF_STEP_M
+
+        rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad,
+                       max_actions=config.max_rotation_actions, relieve=ease_push)
         _align_yaw(ctx, symmetry)
         log.phase("spiral", clock.now())
         timeout = min(config.spiral_timeout_s, deadline - DEADLINE_MARGIN_S - clock.now())

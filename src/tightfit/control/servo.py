@@ -97,25 +97,51 @@ def tilt_error(z_peg: NDArray[np.float64], z_target: NDArray[np.float64]) -> NDA
 
 def rotation_servo(ctx: ServoContext, z_target: Callable[[NDArray, NDArray], NDArray], tol_rad: float,
                    max_actions: int = 60, gain_per_s: float = 2.0, max_rate_rad_s: float = 0.35,
-                   action_s: float = 0.1) -> float:
+                   action_s: float = 0.1, stall_actions: int = 5, min_follow: float = 0.15,
+                   resume_rad: float = np.radians(0.5), max_hold_s: float = 2.0,
+                   relieve: Callable[[], None] | None = None) -> float:
     """Algorithm 2: turn the peg in the hand until its axis is within tol of z_target(T_peg, T_hole).
 
     Each iteration reads the tracker, maps the tilt error into the palm frame, asks the hand
     policy for a tendon velocity and applies it for action_s (one hand action). Returns the
     final error (rad).
+
+    The hand turns the peg only while it follows: after stall_actions actions in a row in which
+    the tracked error shrank by less than min_follow of the commanded turn, the hand holds its
+    tendons still. Turning on winds the command up in the fingers' compliance, and traced, it
+    then snapped the peg 20-40 deg out of the grasp (a rectangle jammed on the hole's edge for
+    3 s), or turned it on through upright while the tracker lagged behind (pear). While it holds,
+    relieve() (if given; e.g. the arm easing its push) is called once per action; it turns again
+    once the error has shrunk by resume_rad, and gives up after max_hold_s of holding in all.
     """
-    err = np.inf
+    err, prev_err, commanded = np.inf, None, 0.0
+    unfollowed, held_s, err_held = 0, 0.0, None
     for _ in range(max_actions):
         T_peg, T_hole = ctx.poses()
         w_world = tilt_error(T_peg[:3, 2], z_target(T_peg, T_hole))
         err = float(np.linalg.norm(w_world))
         if err <= tol_rad:
             break
+        if err_held is not None and err < err_held - resume_rad:
+            err_held, unfollowed = None, 0  # it follows again (the jam let go): turn on
+        elif prev_err is not None and err_held is None:
+            unfollowed = 0 if prev_err - err > min_follow * commanded else unfollowed + 1
+        prev_err = err
+        if unfollowed >= stall_actions:
+            if held_s >= max_hold_s:
+                break
+            err_held = err if err_held is None else err_held
+            held_s += action_s
+            if relieve is not None:
+                relieve()
+            ctx.clock.sleep(action_s)
+            continue
         w_palm = ctx.R_world_palm().T @ w_world
         rate = gain_per_s * w_palm[:2]
         n = np.linalg.norm(rate)
         if n > max_rate_rad_s:
             rate *= max_rate_rad_s / n
+        commanded = float(np.linalg.norm(rate)) * action_s
         ctx.hand.actuate(ctx.policy.predict(rate), duration_s=action_s)
         ctx.log.hand_actions += 1
     return err

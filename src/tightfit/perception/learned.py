@@ -128,13 +128,38 @@ class LearnedTracker(Tracker):
                                        start_margin=POLISH_START_MARGIN)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
-                if T_icp is not T and not _moved_too_far(T_pred, T_icp, self.models[name].centre):
+                if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name].centre):
+                    T_icp = self._bounded_step(name, T_pred, T_icp, T, win, o_d)
+                if T_icp is not T:
                     T = T_icp
                     self.polish_kept += 1
             _, d_new, _ = self.renderer.render(name, T, K, win)
             agree, _ = depth_agreement(d_new, o_d)
             out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
         return out
+
+
+    def _bounded_step(self, name: str, T_pred: NDArray, T_icp: NDArray, T_start: NDArray, win, o_d: NDArray) -> NDArray:
+        """ICP's answer moved further than an object moves in a frame: go the bounded step toward
+        it, if the depth agrees with that better than with ICP's start (else the start). A step
+        that only rejected such answers locked the tracker out for good once the peg was more
+        than a step away from it (traced: a peg snapping 13 deg in the fingers was then seen
+        frozen, at 0.3 confidence, until lost); a gross ICP failure (the fingers closing) agrees
+        worse than the start even a step of the way. The step leaves out any turn about the
+        object's own axis: neither the hand nor the table turns a peg that way at once, and where
+        the view hardly fixes that turn (the pear's near-round outline), stepping it let the
+        tracked yaw walk 150 deg in a few seconds (traced, pear seed 11)."""
+        centre = self.models[name].centre
+        dt, dw = delta_between(T_pred, T_icp, centre)
+        axis = T_pred[:3, 2]  # the object's own z in the camera frame, like dw
+        dw = dw - (dw @ axis) * axis
+        f = min(1.0, 0.99 * POLISH_MAX_STEP_M / max(float(np.linalg.norm(dt)), 1e-12),
+                0.99 * POLISH_MAX_STEP_RAD / max(float(np.linalg.norm(dw)), 1e-12))
+        T_step = apply_delta(T_pred, f * dt, f * dw, centre)
+        K = self.camera.intrinsics
+        scores = [depth_agreement(self.renderer.render(name, T_, K, win)[1], o_d, POLISH_TOL_M)[0]
+                  for T_ in (T_start, T_step)]
+        return T_step if scores[1] > scores[0] else T_start
 
 
 def _moved_too_far(T_from: NDArray, T_to: NDArray, centre: NDArray) -> bool:

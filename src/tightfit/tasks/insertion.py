@@ -31,6 +31,7 @@ class InsertionConfig:
     recoveries: int = 2  # a peg lost (or seen dropped) after the grasp: set down, detect, start over
     rotation_tol_rad: float = np.radians(1.5)
     max_rotation_actions: int = 120
+    rotation_max_ease_m: float = 0.002  # a jammed upright rotation rises at most this far to free it
     spiral_amplitude_rad: float = 0.01  # tendon pattern amplitude (about 1.5 deg of object roll)
     spiral_period_s: float = 2.0
     spiral_descend_m_s: float = 0.004
