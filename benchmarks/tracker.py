@@ -3,8 +3,10 @@
 Each of the five pegs (and one unseen outline, a regular hexagon never in training) is
 grasped by the scripted hand from the table, lifted, carried over its static hole, tilted and
 lowered as for an insertion, circled and lifted again, while the workcell camera (its own noise
-model, not the training renderer) runs at 30 Hz of simulated time. Both trackers start from the
-same initial pose estimate and see the same frames. Writes benchmarks/results/tracker.json.
+model, not the training renderer) runs at 30 Hz of simulated time. A second sequence per peg
+("in_hand") holds it over the hole and turns it in the fingers as Algorithm 2 does, once
+suddenly; its yaw error (about the peg's own axis) is reported apart. Both trackers start from
+the same initial pose estimate and see the same frames. Writes benchmarks/results/tracker.json.
 
     .venv/bin/python benchmarks/tracker.py [--duration 20] [--pegs pear,triangle]
 """
@@ -35,12 +37,15 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time per sequence")
     ap.add_argument("--pegs", default=",".join(TRAINING_PEGS))
     ap.add_argument("--no-unseen", action="store_true")
+    ap.add_argument("--no-in-hand", action="store_true", help="skip the in-hand turning sequences")
+    ap.add_argument("--in-hand-duration", type=float, default=25.0,
+                    help="seconds of the in-hand sequence (its turns end at about 23 s)")
     ap.add_argument("--iterations", type=int, default=2, help="network steps of the network-only variant")
     args = ap.parse_args()
     trackers = {"learned": LearnedTracker, "learned_network_only": LearnedTracker, "icp": ICPTracker}
     kwargs = {"learned": {}, "learned_network_only": {"iterations": args.iterations, "icp_polish": False},
               "icp": {}}
-    result = {"sequences": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
+    result = {"sequences": {}, "in_hand": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
     seconds = {t: 0.0 for t in trackers}
     frames = {t: 0 for t in trackers}
     t_all = time.time()
@@ -48,6 +53,17 @@ def main() -> None:
     if not args.no_unseen:
         jobs.append(("hexagon", hexagon_profile()))
     for i, (label, peg) in enumerate(jobs):
+        if not args.no_in_hand:
+            # The peg held over its hole and turned in the fingers (Alg. 2), once suddenly.
+            t0 = time.time()
+            rec, info = run_sequence(peg, trackers, seed=SEED_BASE + 100 + i, duration_s=args.in_hand_duration,
+                                     tracker_kwargs=kwargs, motion="in_hand")
+            peg_m = workcell_models(peg)[0]
+            result["in_hand"][peg_m.name] = {t: sequence_metrics(rec, t, peg_m) for t in trackers}
+            info["wall_seconds"] = round(time.time() - t0, 1)
+            result["per_sequence"][f"{label}/in_hand"] = info
+            print(json.dumps({f"{label}/in_hand": {t: (v["trans_mean_mm"], v["rot_mean_deg"], v["yaw_mean_deg"], v["lost"])
+                                                   for t, v in result["in_hand"][peg_m.name].items()}}), flush=True)
         t0 = time.time()
         rec, info = run_sequence(peg, trackers, seed=SEED_BASE + i, duration_s=args.duration,
                                  tracker_kwargs=kwargs)
@@ -72,7 +88,7 @@ def main() -> None:
     result["rate_hz"] = {f"{t}_peg_and_hole": round(frames[t] / max(seconds[t], 1e-9), 1) for t in trackers}
     manifest = pathlib.Path(DEFAULT_WEIGHTS).with_name("manifest.json")
     result["settings"] = {
-        "duration_s": args.duration, "frame_rate_hz": 30.0, "network_only_iterations": args.iterations,
+        "duration_s": args.duration, "in_hand_duration_s": args.in_hand_duration, "frame_rate_hz": 30.0, "network_only_iterations": args.iterations,
         "shortened": args.duration < 20.0,
         "rotation_error": "modulo the shape's rotational symmetry (circles: tilt of z only)",
         "auc": "ADD and ADD-S AUC over thresholds 0-10 cm, percent",
@@ -80,6 +96,9 @@ def main() -> None:
         "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
                 "the trackers run one after the other in one process on the 2-core machine",
         "start": "both trackers start from the initial pose estimate at t=0 (object on the table)",
+        "in_hand": "the peg only (its hole is static): grasped, lifted over the hole and turned in the fingers "
+                   "about palm y (0.07 rad of tendon pattern over 1.5 s) and palm x (0.06 over 1 s), each out and "
+                   "back, then suddenly (0.07 in 0.15 s); yaw_*: the turn about the peg's own axis alone",
         "trackers": {"learned": "the default LearnedTracker: one network step, then a gated point-to-plane ICP "
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
                                 "8 mm / 6 deg since the previous frame)",

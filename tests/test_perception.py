@@ -86,6 +86,23 @@ def test_rotation_about_centre_leaves_the_centre_in_place():
     assert moved == pytest.approx(2 * 0.035 * np.sin(np.radians(5.0)), rel=1e-9)
 
 
+def test_yaw_error_is_the_turn_about_the_objects_own_axis():
+    from tightfit.perception.se3 import yaw_error_rad
+
+    rng = np.random.default_rng(3)
+    T_true = make_T(so3_exp(rng.normal(size=3)), rng.normal(size=3))
+    turned = T_true.copy()
+    turned[:3, :3] = T_true[:3, :3] @ so3_exp([0.0, 0.0, np.radians(25.0)])  # about its own z
+    assert np.degrees(yaw_error_rad(turned, T_true)) == pytest.approx(25.0, abs=1e-6)
+    tilted = T_true.copy()
+    tilted[:3, :3] = T_true[:3, :3] @ so3_exp([np.radians(20.0), 0.0, 0.0])  # a tilt has no twist
+    assert yaw_error_rad(tilted, T_true) == pytest.approx(0.0, abs=1e-9)
+    # modulo a 3-fold symmetry, 110 deg of turn is 10 deg
+    sym = [so3_exp([0.0, 0.0, k * 2 * np.pi / 3]) for k in (1, 2)]
+    turned[:3, :3] = T_true[:3, :3] @ so3_exp([0.0, 0.0, np.radians(110.0)])
+    assert np.degrees(yaw_error_rad(turned, T_true, sym)) == pytest.approx(10.0, abs=1e-6)
+
+
 def test_pose_error_respects_symmetry(pear_models):
     from tightfit.sim.tracking_models import workcell_models
 

@@ -121,3 +121,25 @@ def test_learned_tracker_catches_up_with_a_peg_turned_further_than_a_frame_step(
         assert not p.lost and np.degrees(r) < 3.0, np.degrees(r)
     finally:
         wc.close()
+
+
+def test_sequence_runner_refuses_an_unknown_motion():
+    from tightfit.experiments.tracker_eval import run_sequence
+
+    with pytest.raises(ValueError, match="in_hand"):
+        run_sequence("pear", {}, seed=0, motion="spin")
+
+
+@pytest.mark.slow
+def test_in_hand_sequence_turns_the_held_peg():
+    """The in-hand sequence must really turn the peg in the fingers (and keep it held)."""
+    from tightfit.experiments.tracker_eval import run_sequence
+    from tightfit.perception.icp import ICPTracker
+
+    rec, info = run_sequence("rectangle", {"icp": ICPTracker}, seed=9100, duration_s=17.5, motion="in_hand")
+    z = np.array([T[:3, 2] for T in rec.truth["rectangle"]])
+    heights = np.array([T[2, 3] for T in rec.truth["rectangle"]])
+    tilt = np.degrees(np.arccos(np.clip(z[:, 2], -1.0, 1.0)))
+    lifted = heights > 0.05
+    assert lifted[-1], "the peg must still be held above the table"
+    assert tilt[lifted].max() - tilt[lifted].min() > 5.0, (tilt[lifted].min(), tilt[lifted].max())

@@ -3,8 +3,11 @@
 A sequence: the peg stands on the table, its hole too; at t=0 the initial pose estimate starts
 the trackers; the scripted hand then grasps the peg (fingers close over it), lifts it, carries
 it over the hole, tilts and lowers it as for an insertion, circles and lifts again. The hole
-stays put. Every camera frame (30 Hz of simulated time) each tracker under test updates, and
-the ground truth is recorded next to its estimates. Ground truth is read here only to score.
+stays put. The "in_hand" sequence instead holds the lifted peg above its hole and turns it in
+the fingers, as Algorithm 2 does: slowly about each palm axis and back, then a sudden turn of
+the kind a peg makes when it snaps free of a jam. Every camera frame (30 Hz of simulated time)
+each tracker under test updates, and the ground truth is recorded next to its estimates.
+Ground truth is read here only to score.
 """
 from __future__ import annotations
 
@@ -17,7 +20,8 @@ from scipy.spatial import cKDTree
 from tightfit.geometry.profiles import Profile
 from tightfit.perception.init_pose import InitialPoseEstimator
 from tightfit.perception.models import ObjectModel
-from tightfit.perception.se3 import pose_error, so3_exp
+from tightfit.perception.se3 import pose_error, so3_exp, yaw_error_rad
+from tightfit.robot import openhand
 from tightfit.perception.tracker import Tracker
 from tightfit.sim.scripted import scripted_grasp
 from tightfit.sim.tracking_models import workcell_models
@@ -46,10 +50,15 @@ def init_errors(est: dict, truth: dict, models: dict[str, ObjectModel]) -> dict[
     return out
 
 
+SEQUENCES = ("carry", "in_hand")
+
+
 def run_sequence(peg: str | Profile, trackers: dict[str, type], seed: int, duration_s: float = 20.0,
-                 tracker_kwargs: dict | None = None) -> tuple[Recording, dict]:
+                 tracker_kwargs: dict | None = None, motion: str = "carry") -> tuple[Recording, dict]:
     """Run one held-out sequence with each tracker class (given the same initial estimate).
-    Each is told that the hole is static, as in the insertion trials."""
+    Each is told that the hole is static, as in the insertion trials. motion: one of SEQUENCES."""
+    if motion not in SEQUENCES:
+        raise ValueError(f"unknown sequence motion {motion!r}; choose from {', '.join(SEQUENCES)}")
     profile = peg if isinstance(peg, Profile) else None
     cfg = WorkcellConfig(peg=peg if isinstance(peg, str) else "large_circle", profile=profile, seed=seed)
     wc = Workcell(cfg)
@@ -93,7 +102,7 @@ def run_sequence(peg: str | Profile, trackers: dict[str, type], seed: int, durat
 
     wc.add_observer(observe, wc.model.opt.timestep)
     observe(wc)
-    _carry_motion(wc, duration_s)
+    (_carry_motion if motion == "carry" else _in_hand_motion)(wc, duration_s)
     info["frames"] = len(rec.times_s)
     info["sim_seconds"] = round(clock.now(), 2)
     wc.close()
@@ -124,6 +133,27 @@ def _carry_motion(wc: Workcell, duration_s: float) -> None:
         clock.sleep(duration_s - clock.now())
 
 
+def _in_hand_motion(wc: Workcell, duration_s: float) -> None:
+    """Grasp, lift over the hole, then turn the peg in the fingers (palm y, palm x, each out and
+    back over 1-1.5 s, as the rotation servo does) and once suddenly (0.15 s); wait to duration_s.
+    The grasp closes at about 10 s and the turns run from about 15 s to 23 s."""
+    clock = wc.robot.clock
+    mover, at, R = scripted_grasp(wc)
+    gt = wc.ground_truth()
+    off = at - gt.T_world_peg()[:3, 3]
+    mover.move_to(at + [0, 0, 0.12], R, duration_s=2.0, n=4)
+    mover.move_to(gt.T_world_hole()[:3, 3] + off + [0, 0, 0.06], R, duration_s=2.0, n=4)
+    base = wc.hand.commanded()
+    turns = [("y", 0.07, 1.5), ("y", 0.0, 1.5), ("x", 0.06, 1.0), ("x", 0.0, 1.0),
+             ("y", -0.07, 0.15), ("y", -0.07, 1.0), ("y", 0.0, 1.0)]
+    for axis, amount, d in turns:
+        if clock.now() >= duration_s:
+            return
+        wc.hand.set_actuators(openhand.rotation_command(base, axis, amount), d)
+    if clock.now() < duration_s:
+        clock.sleep(duration_s - clock.now())
+
+
 # --- metrics -----------------------------------------------------------------------------------
 def _auc(dist_m: np.ndarray, max_m: float = 0.1) -> float:
     """Area under the accuracy-threshold curve on [0, max_m], in percent (YCB-Video style)."""
@@ -136,11 +166,12 @@ def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points:
     pts, _ = model.sample_surface(n_points, np.random.default_rng(0))
     truth = rec.truth[model.name]
     est = rec.est[tracker][model.name]
-    te, re, add, adds = [], [], [], []
+    te, re, ye, add, adds = [], [], [], [], []
     for Te, Tt in zip(est, truth):
         t, r = pose_error(Te, Tt, list(model.symmetries), model.axis_symmetric)
         te.append(t)
         re.append(np.degrees(r))
+        ye.append(0.0 if model.axis_symmetric else np.degrees(yaw_error_rad(Te, Tt, list(model.symmetries))))
         pe = pts @ Te[:3, :3].T + Te[:3, 3]
         pt = pts @ Tt[:3, :3].T + Tt[:3, 3]
         add.append(np.linalg.norm(pe - pt, axis=1).mean())
@@ -149,5 +180,8 @@ def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points:
     lost = np.array(rec.lost[tracker][model.name])
     return {"trans_mean_mm": round(float(te.mean()), 3), "trans_p95_mm": round(float(np.percentile(te, 95)), 3),
             "rot_mean_deg": round(float(re.mean()), 3), "rot_p95_deg": round(float(np.percentile(re, 95)), 3),
+            # the turn about the object's own axis alone (None for a body of revolution)
+            "yaw_mean_deg": None if model.axis_symmetric else round(float(np.mean(ye)), 3),
+            "yaw_p95_deg": None if model.axis_symmetric else round(float(np.percentile(ye, 95)), 3),
             "add_auc": round(_auc(np.array(add)), 2), "adds_auc": round(_auc(np.array(adds)), 2),
             "lost": int(lost.any()), "lost_frames": int(lost.sum()), "frames": int(len(te))}

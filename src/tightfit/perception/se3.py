@@ -76,5 +76,16 @@ def pose_error(T_est: NDArray, T_true: NDArray, symmetries: list[NDArray] | None
     return t_err, best
 
 
+def yaw_error_rad(T_est: NDArray, T_true: NDArray, symmetries: list[NDArray] | None = None) -> float:
+    """The turn about the object's own z axis in the estimate's error (its twist), modulo the
+    shape's symmetries: the part of a held prism's rotation that the hand cannot change and
+    that only its outline, seen from the side, fixes."""
+    best = np.pi
+    for S in [np.eye(3), *(symmetries or [])]:
+        x, y, z, w = Rotation.from_matrix((T_true[:3, :3] @ S).T @ T_est[:3, :3]).as_quat()
+        best = min(best, abs(float(np.arctan2(np.sin(2 * np.arctan2(z, w)), np.cos(2 * np.arctan2(z, w))))))
+    return best
+
+
 def random_rotation_small(rng: np.random.Generator, sigma_rad: float) -> NDArray[np.float64]:
     return so3_exp(rng.normal(0.0, sigma_rad, 3))
