@@ -191,6 +191,29 @@ def test_translation_servo_aligns_despite_the_arm_error() -> None:
     assert ctx.log.arm_steps > 10
 
 
+def test_translation_servo_stops_where_the_peg_no_longer_follows_the_arm_down() -> None:
+    """The peg rests on something 8 mm above the hole's rim (its edge on the top face): the arm
+    must not keep stepping down into it (that only tilts the peg in the fingers)."""
+    world = FakeWorld()
+    free = world.T_world_peg
+    floor = world.T_world_hole[2, 3] + 0.025 + 0.008
+
+    def resting():
+        T = free()
+        T[2, 3] = max(T[2, 3], floor)
+        return T
+
+    world.T_world_peg = resting
+    dz = translation_servo(_ctx(world), np.array([0.0, 0.0, 0.025]), delta_c_m=0.002, gamma_m=0.0008,
+                           sigma_m=0.002, max_lag_m=0.0025)
+    assert dz == pytest.approx(0.008, abs=1e-6)  # stopped on the obstacle, short of the target
+    # the hand went at most the lag and one step further down than the peg could follow
+    assert floor - free()[2, 3] <= 0.0025 + 0.002 + 1e-9
+    # without the bound it pushes on for all its steps
+    translation_servo(_ctx(world), np.array([0.0, 0.0, 0.025]), delta_c_m=0.002, gamma_m=0.0008, sigma_m=0.002)
+    assert floor - free()[2, 3] > 0.05
+
+
 def test_round_peg_takes_its_yaw_from_the_hand() -> None:
     """A tracker's yaw of a round peg is arbitrary: M (on the rim along pi_1) must not follow it."""
     world = FakeWorld()

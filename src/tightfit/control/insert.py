@@ -272,7 +272,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         _plan_above_hole(cart, goal, T_hole, symmetry)
         log.phase("translation_servo", clock.now())
         translation_servo(ctx, target, delta_c_m=height + config.delta_c_m, gamma_m=config.gamma_m,
-                          sigma_m=config.sigma_m)
+                          sigma_m=config.sigma_m, max_lag_m=config.descent_max_lag_m)
 
         # --- rotate upright to beta_f (Alg. 2), then spiral until seated --------------------------
         log.phase("rotate_beta_f", clock.now())

@@ -152,13 +152,19 @@ def manipulation_point(ctx: ServoContext, T_peg: NDArray[np.float64]) -> NDArray
 
 
 def translation_servo(ctx: ServoContext, target_in_hole: NDArray[np.float64], delta_c_m: float,
-                      gamma_m: float, sigma_m: float, max_steps: int = 200, step_s: float = 0.15) -> float:
+                      gamma_m: float, sigma_m: float, max_steps: int = 200, step_s: float = 0.15,
+                      max_lag_m: float = float("inf")) -> float:
     """Algorithm 3: step the arm by sigma toward putting M over the target, down when within gamma.
 
     target_in_hole is a point in the hole frame (its top-surface centre is (0, 0, depth)); the
     loop ends when M is delta_c above the target's height. Returns M's final height above it.
+    It also ends where the peg stops following the arm down (the tracked M lags the commanded
+    descent by more than max_lag): it rests on the rim, and every further step down only tilts
+    it in the fingers (traced: a rectangle whose edge met the top face went from 10 to 27 deg
+    and slipped).
     """
     dz = np.inf
+    z_start, descended = None, 0.0
     for _ in range(max_steps):
         T_peg, T_hole = ctx.poses()
         p_M = manipulation_point(ctx, T_peg)
@@ -166,9 +172,13 @@ def translation_servo(ctx: ServoContext, target_in_hole: NDArray[np.float64], de
         dz = float(p_M[2] - target[2])
         if dz <= delta_c_m:
             break
+        if z_start is not None and descended - (z_start - p_M[2]) > max_lag_m:
+            break
         e = p_M[:2] - target[:2]
         if np.all(np.abs(e) <= gamma_m):
             step = np.array([0.0, 0.0, -min(sigma_m, dz - delta_c_m + 1e-4)])
+            z_start = p_M[2] if z_start is None else z_start
+            descended -= step[2]
         else:
             step = np.array([*(-np.sign(e) * np.minimum(np.abs(e), sigma_m) * (np.abs(e) > gamma_m)), 0.0])
         ctx.arm.move_by(step, duration_s=step_s, settle_s=0.05)

@@ -22,6 +22,9 @@ class InsertionConfig:
     delta_c_m: float = 0.001  # how far below the edge target M goes before rotating (compliance)
     gamma_m: float = 0.0015  # translation servo: xy alignment tolerance
     sigma_m: float = 0.002  # translation servo: step length
+    # Alg. 3 stops stepping down where the tracked M lags the commanded descent by this: the peg's
+    # edge rests on the top face (oracle, 12 seeds: rectangle 7 -> 9/12, triangle 11 -> 12/12)
+    descent_max_lag_m: float = 0.0025
     approach_above_m: float = 0.03  # where the planned move leaves M above the rim
     grasp_axis: str = "pi_1"  # "pi_1" (paper: the principal axis, widest grasp) or "narrow"
     grasp_below_top_m: float = 0.022  # commanded fingertip height below the peg's top face
