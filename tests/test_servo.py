@@ -214,6 +214,31 @@ def test_translation_servo_stops_where_the_peg_no_longer_follows_the_arm_down() 
     assert floor - free()[2, 3] > 0.05
 
 
+def test_spiral_centres_only_as_far_as_the_peg_follows() -> None:
+    """A peg caught 3 mm off the hole's axis stays put whatever the arm does: with max_drag the
+    hand's commanded offset from it drifts by at most that much (plus one step), without it the
+    centring steps drag the hand on for the whole spiral."""
+    def run(max_drag_m):
+        world = FakeWorld()
+        free = world.T_world_peg
+        caught_xy = world.T_world_hole[:2, 3] + [0.003, 0.0]
+
+        def caught():
+            T = free()
+            T[:2, 3] = caught_xy
+            return T
+
+        world.T_world_peg = caught
+        ctx = _ctx(world)
+        x0 = ctx.arm.T_cmd()[:2, 3]
+        spiral_insertion(ctx, 0.001, timeout_s=6, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                         max_hover_s=0.0, max_drag_m=max_drag_m)
+        return float(np.linalg.norm(ctx.arm.T_cmd()[:2, 3] - x0))
+
+    assert run(0.001) <= 0.001 + 0.001 + 1e-9
+    assert run(float("inf")) > 0.01
+
+
 def test_round_peg_takes_its_yaw_from_the_hand() -> None:
     """A tracker's yaw of a round peg is arbitrary: M (on the rim along pi_1) must not follow it."""
     world = FakeWorld()

@@ -51,6 +51,7 @@ DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
 # choice: an IK miss by more than this is distance, not a wrist limit (those miss by 1-6 mm and
 # a large angle; fallen pegs beyond the arm missed by 56-250 mm)
 OUT_OF_REACH_MM = 20.0
+SET_DOWN_CLEARANCE_M = 0.01  # a peg set down to be grasped again is let go with its lowest corner this high
 RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hole by this per action
 MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
 
@@ -301,6 +302,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   centring_gain=config.spiral_centring_gain,
                                   upright_gain_per_s=config.spiral_upright_gain_per_s,
                                   upright_when_entered=config.spiral_upright_when_entered,
+                                  max_drag_m=config.spiral_max_drag_m,
                                   yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
                                   if config.spiral_yaw_servo else None)
         log.phase("done", clock.now())
@@ -331,7 +333,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             corners = np.vstack([np.column_stack([peg.profile.vertices, np.full(len(peg.profile.vertices), z)])
                                  for z in (0.0, peg.height_m)])
             lowest = float(np.min(corners @ (R @ T_fp[:3, :3])[2]))
-            p = T_peg_table[:3, 3] + [0.0, 0.0, 0.01 - lowest] - R @ T_fp[:3, 3]
+            p = T_peg_table[:3, 3] + [0.0, 0.0, SET_DOWN_CLEARANCE_M - lowest] - R @ T_fp[:3, 3]
             try:
                 cart.plan_to(_pose(R, p + [0.0, 0.0, 0.05]))
                 cart.move_to(_pose(R, p), settle_s=0.3)

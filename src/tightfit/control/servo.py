@@ -197,7 +197,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5),
                      max_yaw_turn_rad: float = np.radians(10.0), seated_hold_s: float = 0.5,
                      inside_xy_m: float = 0.005, inside_tilt_rad: float = np.radians(6.0),
-                     slipped_tilt_rad: float = np.radians(15.0), slipped_s: float = 3.0) -> bool:
+                     slipped_tilt_rad: float = np.radians(15.0), slipped_s: float = 3.0,
+                     max_drag_m: float = float("inf")) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -214,11 +215,15 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     servoed to, wedges it at 0.25 mm).
     Ends when the tracker sees the peg within seated_tol of full depth, inside the hole (within
     inside_xy of its axis, inside_tilt of upright), for seated_hold_s (True), or on timeout.
+    The arm centres only as far as the peg follows the hand: the hand's commanded offset from the
+    tracked peg may drift by at most max_drag from where it started.
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
     """
     t0 = ctx.clock.now()
+    T_peg0, _ = ctx.poses()
+    drag_ref = ctx.arm.T_cmd()[:2, 3] - T_peg0[:2, 3]  # the hand's offset from the peg as it starts
     commanded_descent = 0.0
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
@@ -303,11 +308,17 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         n = np.linalg.norm(step_xy)
         if n > max_centring_step_m:
             step_xy *= max_centring_step_m / n
+        # Centre only as far as the peg follows the hand: where its edge has caught, steps on its
+        # unchanging error drag the hand away over it (traced: 4 cm in 9 s) and turn it out of the
+        # fingers. The hand's commanded offset from the peg may grow by at most max_drag.
+        T_cmd = ctx.arm.T_cmd()
+        drag = (T_cmd[:2, 3] - T_peg[:2, 3]) - drag_ref
+        if np.linalg.norm(drag + step_xy) > max_drag_m and np.linalg.norm(drag + step_xy) > np.linalg.norm(drag):
+            step_xy = np.zeros(2)
         t = ctx.clock.now() - t0
         phase = 2 * np.pi * t / period_s
         amp = amplitude_rad * min(1.0, t / period_s)  # grow the spiral out from the centre
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
-        T_cmd = ctx.arm.T_cmd()
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
             yaw_step = float(np.clip(-yaw_gain * yaw_error(T_peg, T_hole), -max_yaw_step_rad, max_yaw_step_rad))

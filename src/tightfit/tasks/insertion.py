@@ -49,6 +49,7 @@ class InsertionConfig:
     spiral_stall_s: float = 6.0  # an entered peg that goes no deeper for this long backs out
     spiral_centring_gain: float = 0.2  # fraction of the tracked xy error the arm removes per action (0.5: oscillates)
     spiral_upright_gain_per_s: float = 1.0  # hand rate per rad of tracked tilt while spiralling
+    spiral_max_drag_m: float = float("inf")  # the hand's offset from the tracked peg may drift this far while centring
     spiral_upright_when_entered: bool = False  # keep servoing tilt inside the hole (False: the walls align it)
     seated_tol_m: float = 0.001
     timeout_s: float = 300.0
