@@ -53,21 +53,22 @@ def main() -> None:
     if not args.no_unseen:
         jobs.append(("hexagon", hexagon_profile()))
     for i, (label, peg) in enumerate(jobs):
+        models = workcell_models(peg)
         if not args.no_in_hand:
             # The peg held over its hole and turned in the fingers (Alg. 2), once suddenly.
             t0 = time.time()
             rec, info = run_sequence(peg, trackers, seed=SEED_BASE + 100 + i, duration_s=args.in_hand_duration,
                                      tracker_kwargs=kwargs, motion="in_hand")
-            peg_m = workcell_models(peg)[0]
+            peg_m = models[0]
             result["in_hand"][peg_m.name] = {t: sequence_metrics(rec, t, peg_m) for t in trackers}
             info["wall_seconds"] = round(time.time() - t0, 1)
             result["per_sequence"][f"{label}/in_hand"] = info
-            print(json.dumps({f"{label}/in_hand": {t: (v["trans_mean_mm"], v["rot_mean_deg"], v["yaw_mean_deg"], v["lost"])
-                                                   for t, v in result["in_hand"][peg_m.name].items()}}), flush=True)
+            summary = {t: (v["trans_mean_mm"], v["rot_mean_deg"], v["yaw_mean_deg"], v["lost"])
+                       for t, v in result["in_hand"][peg_m.name].items()}
+            print(json.dumps({f"{label}/in_hand": summary}), flush=True)
         t0 = time.time()
         rec, info = run_sequence(peg, trackers, seed=SEED_BASE + i, duration_s=args.duration,
                                  tracker_kwargs=kwargs)
-        models = workcell_models(peg)
         per = {m.name: {t: sequence_metrics(rec, t, m) for t in trackers} for m in models}
         for t in trackers:
             seconds[t] += rec.seconds[t]
@@ -88,7 +89,8 @@ def main() -> None:
     result["rate_hz"] = {f"{t}_peg_and_hole": round(frames[t] / max(seconds[t], 1e-9), 1) for t in trackers}
     manifest = pathlib.Path(DEFAULT_WEIGHTS).with_name("manifest.json")
     result["settings"] = {
-        "duration_s": args.duration, "in_hand_duration_s": args.in_hand_duration, "frame_rate_hz": 30.0, "network_only_iterations": args.iterations,
+        "duration_s": args.duration, "in_hand_duration_s": args.in_hand_duration, "frame_rate_hz": 30.0,
+        "network_only_iterations": args.iterations,
         "shortened": args.duration < 20.0,
         "rotation_error": "modulo the shape's rotational symmetry (circles: tilt of z only)",
         "auc": "ADD and ADD-S AUC over thresholds 0-10 cm, percent",

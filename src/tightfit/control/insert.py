@@ -277,18 +277,19 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
 
         # --- rotate upright to beta_f (Alg. 2), then spiral until seated --------------------------
         log.phase("rotate_beta_f", clock.now())
-        eased = [0.0]
+        eased_m = 0.0
 
         def ease_push() -> None:
             # The peg's edge is pressed into the hole (delta_c): where it jams, rise a little so
             # the fingers can turn it (bounded, the edge must stay below the rim).
-            if eased[0] < config.rotation_max_ease_m:
+            nonlocal eased_m
+            if eased_m < config.rotation_max_ease_m:
                 try:
                     cart.move_by([0.0, 0.0, RELIEF_STEP_M], block=False)
                 except IKError:  # at a wrist limit: the hold alone must do
-                    eased[0] = config.rotation_max_ease_m
+                    eased_m = config.rotation_max_ease_m
                     return
-                eased[0] += RELIEF_STEP_M
+                eased_m += RELIEF_STEP_M
 
         rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad,
                        max_actions=config.max_rotation_actions, relieve=ease_push)

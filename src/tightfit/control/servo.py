@@ -313,7 +313,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         # fingers. The hand's commanded offset from the peg may grow by at most max_drag.
         T_cmd = ctx.arm.T_cmd()
         drag = (T_cmd[:2, 3] - T_peg[:2, 3]) - drag_ref
-        if np.linalg.norm(drag + step_xy) > max_drag_m and np.linalg.norm(drag + step_xy) > np.linalg.norm(drag):
+        dragged = float(np.linalg.norm(drag + step_xy))
+        if dragged > max_drag_m and dragged > np.linalg.norm(drag):
             step_xy = np.zeros(2)
         t = ctx.clock.now() - t0
         phase = 2 * np.pi * t / period_s

@@ -21,8 +21,8 @@ from tightfit.geometry.profiles import Profile
 from tightfit.perception.init_pose import InitialPoseEstimator
 from tightfit.perception.models import ObjectModel
 from tightfit.perception.se3 import pose_error, so3_exp, yaw_error_rad
-from tightfit.robot import openhand
 from tightfit.perception.tracker import Tracker
+from tightfit.robot import openhand
 from tightfit.sim.scripted import scripted_grasp
 from tightfit.sim.tracking_models import workcell_models
 from tightfit.sim.workcell import Workcell, WorkcellConfig

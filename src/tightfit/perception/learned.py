@@ -138,7 +138,6 @@ class LearnedTracker(Tracker):
             out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
         return out
 
-
     def _bounded_step(self, name: str, T_pred: NDArray, T_icp: NDArray, T_start: NDArray, win, o_d: NDArray) -> NDArray:
         """ICP's answer moved further than an object moves in a frame: go the bounded step toward
         it, if the depth agrees with that better than with ICP's start (else the start). A step

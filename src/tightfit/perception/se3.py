@@ -82,8 +82,9 @@ def yaw_error_rad(T_est: NDArray, T_true: NDArray, symmetries: list[NDArray] | N
     that only its outline, seen from the side, fixes."""
     best = np.pi
     for S in [np.eye(3), *(symmetries or [])]:
-        x, y, z, w = Rotation.from_matrix((T_true[:3, :3] @ S).T @ T_est[:3, :3]).as_quat()
-        best = min(best, abs(float(np.arctan2(np.sin(2 * np.arctan2(z, w)), np.cos(2 * np.arctan2(z, w))))))
+        _, _, z, w = Rotation.from_matrix((T_true[:3, :3] @ S).T @ T_est[:3, :3]).as_quat()
+        twist = 2.0 * np.arctan2(z, w)  # about z, in (-2 pi, 2 pi]: wrap to (-pi, pi]
+        best = min(best, abs(float(np.arctan2(np.sin(twist), np.cos(twist)))))
     return best
 
 
