@@ -97,8 +97,8 @@ def test_sequence_runner_learned_and_icp():
 
 @needs_weights
 def test_learned_tracker_catches_up_with_a_peg_turned_further_than_a_frame_step():
-    """Started 12 deg off (twice what ICP's answer may move a frame), the tracker goes there a
-    bounded step at a time instead of refusing ICP's answer and freezing at the start (which it
+    """Started 12 deg off (twice what ICP's answer may move a frame), the tracker follows a held
+    peg a bounded step at a time instead of refusing ICP's answer and freezing at the start (which it
     did, at 0.83 confidence and never lost, while a peg snapped in the fingers)."""
     from tightfit.perception.learned import POLISH_MAX_STEP_RAD, LearnedTracker
     from tightfit.perception.se3 import make_T, pose_error, so3_exp
@@ -115,6 +115,7 @@ def test_learned_tracker_catches_up_with_a_peg_turned_further_than_a_frame_step(
         c = T0[:3, :3] @ peg.centre + T0[:3, 3]  # turned about its centre
         tr = LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
         tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
+        tr.carry(peg.name, lambda: np.eye(4))  # held by something that does not move
         tr.spin(10 / 30)
         p = tr.get_poses()[peg.name]
         _, r = pose_error(p.T_world_obj, T0, list(peg.symmetries), peg.axis_symmetric)

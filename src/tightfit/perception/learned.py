@@ -129,7 +129,12 @@ class LearnedTracker(Tracker):
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name].centre):
-                    T_icp = self._bounded_step(name, T_pred, T_icp, T, win, o_d)
+                    # Only a held peg is followed a bounded step (it snaps in the fingers); a free
+                    # one jumps only when knocked, and stepping after such ICP answers on the table
+                    # walked the tracked peg 14-35 mm off during a put-down (traced, small circle
+                    # seeds 7 and 11: the re-grasp then knocked the peg over).
+                    T_icp = (self._bounded_step(name, T_pred, T_icp, T, win, o_d)
+                             if self.is_carried(name) else T)
                 if T_icp is not T:
                     T = T_icp
                     self.polish_kept += 1
