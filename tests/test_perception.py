@@ -187,6 +187,29 @@ def test_a_static_object_without_evidence_is_hidden_not_lost(pear_models):
     assert np.allclose(poses["pear_hole"].T_world_obj, T_hole)
 
 
+class _FitsOneMillimetreHigher(Tracker):
+    """Every fit confidently lands 1 mm above where the frame started (a hole's fit pulled up by
+    a peg hovering over it)."""
+
+    def _track(self, frame, starts):
+        return {n: (T @ make_T(np.eye(3), [0.0, 0.0, 0.001]), 1.0, True) for n, T in starts.items()}
+
+
+def test_a_static_object_stays_near_where_it_was_detected(pear_models):
+    """Evidence may refine a static hole, never lift it off the table: after 3 s of fits each
+    pulling it up, the hole is within the bound of where it was detected; the free peg went along
+    (sliding a hole along the table is followed: test_a_static_object_is_only_nudged_by_each_frame)."""
+    clock = FakeClock()
+    tr = _FitsOneMillimetreHigher(FakeCamera(clock, _empty_frames), clock, list(pear_models), static=("pear_hole",))
+    T_peg, T_hole = make_T(np.eye(3), [0.0, 0.0, 0.6]), make_T(np.eye(3), [0.1, 0.0, 0.7])
+    tr.initialize({"pear": T_peg, "pear_hole": T_hole})
+    tr.spin(3.0)
+    poses = tr.get_poses()
+    moved = {n: np.linalg.norm(poses[n].T_world_obj[:3, 3] - T[:3, 3]) for n, T in (("pear", T_peg), ("pear_hole", T_hole))}
+    assert moved["pear"] > 0.05 and not poses["pear"].lost
+    assert 0.002 < moved["pear_hole"] <= tr.static_max_lift_m and not poses["pear_hole"].lost
+
+
 def test_out_of_view_object_is_lost(pear_models):
     from tightfit.perception.icp import ICPTracker
 
@@ -445,6 +468,36 @@ def test_icp_keeps_the_unconstrained_slide_of_a_cylinder_at_the_prediction():
     pts_box = np.vstack([pts, np.column_stack([np.linspace(-0.01, 0.01, 50), np.full(50, 0.07), np.full(50, 0.59)])])
     reg_box = SimpleNamespace(correspondence_set=np.column_stack([np.arange(len(pts_box))] * 2))
     assert np.allclose(_well_constrained_part(motion, reg_box, pts_box, box, centre, 0.04), motion)
+
+
+def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
+    """A cylinder seen from the side does not fix its turn about its own axis: for a held peg
+    that turn is taken out of ICP's answer (about the peg's centre), the rest kept; a box's
+    visible faces fix it, and nothing is taken out."""
+    from tightfit.perception.icp import _weak_own_axis, _without_turn_about
+
+    a, y = np.meshgrid(np.linspace(-1.2, 1.2, 30), np.linspace(0.0, 0.07, 30))
+    r = 0.02  # the peg's own axis along camera y, 0.6 m away, its visible half facing the camera
+    pts = np.column_stack([r * np.sin(a).ravel(), y.ravel(), 0.6 - r * np.cos(a).ravel()])
+    normals = np.column_stack([np.sin(a).ravel(), np.zeros(a.size), -np.cos(a).ravel()])
+    centre = np.array([0.0, 0.035, 0.6])
+    T_peg = make_T(so3_exp([-np.pi / 2, 0.0, 0.0]), [0.0, 0.0, 0.6])  # its z along camera y
+    axis = _weak_own_axis(T_peg, pts, normals, centre, 0.04, 0.05)
+    assert axis is not None and np.allclose(axis, [0.0, 1.0, 0.0], atol=1e-9)
+    turn = make_T(so3_exp([0.0, 0.2, 0.0]), [0.0, 0.0, 0.0])  # 11 deg about the camera's y...
+    motion = make_T(np.eye(3), [0.001, 0.0, 0.0]) @ make_T(np.eye(3), centre) @ turn @ make_T(np.eye(3), -centre)
+    out = _without_turn_about(motion, axis, centre)  # ...through the centre, plus 1 mm across
+    assert np.allclose(out, make_T(np.eye(3), [0.001, 0.0, 0.0]), atol=1e-9)
+    tilt = make_T(so3_exp([0.1, 0.0, 0.0]), [0.0, 0.0, 0.0])  # a turn across the axis stays
+    assert np.allclose(_without_turn_about(tilt, axis, np.zeros(3)), tilt, atol=1e-12)
+    # Two flat faces along the axis (a box's corner): the turn is fixed by them.
+    u = np.linspace(-0.02, 0.02, 30)  # a 40 mm square section, like the rectangle's long side
+    box_pts = np.vstack([np.column_stack([np.full(30, -0.02), np.full(30, 0.035), 0.6 + u]),
+                         np.column_stack([u, np.full(30, 0.035), np.full(30, 0.58)])])
+    box_n = np.vstack([[[-1.0, 0.0, 0.0]] * 30, [[0.0, 0.0, -1.0]] * 30])
+    box_pts = np.vstack([box_pts + [0.0, dy, 0.0] for dy in (-0.03, 0.0, 0.03)])
+    box_n = np.vstack([box_n] * 3)
+    assert _weak_own_axis(T_peg, box_pts, box_n, centre, 0.04, 0.05) is None
 
 
 def test_icp_starts_from_the_rival_the_depth_image_agrees_with():

@@ -135,6 +135,37 @@ def test_a_spiral_out_of_time_is_tried_again_from_a_fresh_grasp_while_time_is_le
     assert r.reason == "spiral_timeout" and not r.success
 
 
+def test_a_peg_held_leaning_is_set_down_upright_just_above_the_table() -> None:
+    """A spiral out of time with the peg leaning in the fingers (beta_f 20 deg leaves the
+    rectangle ~9 deg off the vertical): the set-down stands it up and lowers it to the table
+    before the fingers open (let go as it hung, from 1 cm, such a peg can fall over)."""
+    from tightfit.robot import openhand
+    from tightfit.tasks.insertion import default_config
+
+    cfg = dataclasses.replace(default_config("rectangle"), spiral_timeout_s=0.5, beta_f_rad=np.radians(20.0),
+                              recoveries=1)
+    opened = []  # ground truth when the hand is told to open (for the test only): time, height, tilt
+
+    def factory(wc):
+        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+
+        def recording(a, duration_s=0.2):
+            if np.allclose(a, openhand.OPEN_COMMAND):
+                T = gt.T_world_peg()
+                opened.append((wc.clock.now(), T[2, 3], np.degrees(np.arccos(np.clip(T[2, 2], -1, 1)))))
+            set_actuators(a, duration_s)
+
+        hand.set_actuators = recording
+        return OracleTracker(wc)
+
+    r = run_trial("rectangle", seed=0, tracker="oracle", tracker_factory=factory, config=cfg)
+    t_recover = next(t for name, t in r.phases if name == "recover")
+    t_next = next(t for name, t in r.phases if name == "grasp" and t > t_recover)
+    at_release = [o for o in opened if t_recover < o[0] < t_next][0]
+    assert at_release[1] < 0.005 and at_release[2] < 4.0, at_release  # base height (m), tilt (deg)
+    assert "fell over" not in r.reason
+
+
 def test_same_seed_same_trial() -> None:
     a = run_trial("triangle", seed=1, tracker="oracle")
     b = run_trial("triangle", seed=1, tracker="oracle")

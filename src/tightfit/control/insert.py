@@ -35,6 +35,7 @@ from tightfit.geometry.insertion import (
     yaw_error_rad,
 )
 from tightfit.geometry.profiles import Profile
+from tightfit.perception.se3 import so3_exp
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
 from tightfit.robot.wam import IKError
@@ -51,8 +52,13 @@ DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
 # choice: an IK miss by more than this is distance, not a wrist limit (those miss by 1-6 mm and
 # a large angle; fallen pegs beyond the arm missed by 56-250 mm)
 OUT_OF_REACH_MM = 20.0
-SET_DOWN_CLEARANCE_M = 0.01  # a peg set down to be grasped again is let go with its lowest corner this high
+SET_DOWN_CLEARANCE_M = 0.01  # a peg set down to be grasped again is carried to its lowest corner this high
+SET_DOWN_GAP_M = 0.003  # and then, as the tracker sees it, lowered to this gap before the fingers open
 RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hole by this per action
+# choice: how fast the wrist turns a held peg to the hole's yaw. At 0.5 s for any turn (up to
+# 400 deg/s) a pear slipped about its axis in the fingers, which the tracker, moving it with the
+# hand, did not see: 45 deg of yaw error by the rim (traced, pear seed 3).
+ALIGN_YAW_RATE_RAD_S = np.radians(60.0)
 MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
 
 
@@ -125,6 +131,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
 
     base_spheres = list(planner.scene.tool_spheres)
     T_flange_peg_held = None  # how the current attempt's peg hangs in the hand (flange frame)
+    peg_corners = np.vstack([np.column_stack([peg.profile.vertices, np.full(len(peg.profile.vertices), z)])
+                             for z in (0.0, peg.height_m)])
     recoveries = 0
 
     def peg_pose() -> NDArray[np.float64]:
@@ -312,6 +320,56 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                 info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o,
                                       "recoveries": recoveries})
 
+    def lowest_corner_z(T_world_peg: NDArray[np.float64]) -> float:
+        return float(np.min((peg_corners @ T_world_peg[:3, :3].T)[:, 2]) + T_world_peg[2, 3])
+
+    def _set_down(T_fp: NDArray[np.float64], T_peg_table: NDArray[np.float64]) -> None:
+        """Carry the peg, hanging as T_fp, back to where it stood, upright and just above the table.
+
+        Up first: a peg still in or on the hole jammed there when the hand moved off sideways,
+        and was pulled from the fingers (traced, rectangle seed 0), and a planner
+        started in contact with the hole failed, which dropped the peg from where the hand was
+        (pear seed 3). A peg let go leaning, as it hangs after a slip, falls over (6 of 17 failed
+        learned trials): the flange turns it upright, as far as the wrist reaches. The arm misses
+        its target by centimetres, so the last stretch down is measured on the tracked peg."""
+        axis = cart.T_cmd()[:3, :3] @ T_fp[:3, 2]  # the peg's axis in the world
+        # Out along the peg's own axis: a peg wedged leaning in the hole's mouth stayed there while
+        # the hand rose straight up, and sprang out of the fingers (traced, rectangle seed 0).
+        out = axis if axis[2] > 0.5 else np.array([0.0, 0.0, 1.0])
+        for rise in (peg.hole_depth_m + 0.02, 0.01):
+            try:
+                cart.move_by(rise * out / out[2], duration_s=2.0, settle_s=0.3)
+                break
+            except IKError:
+                continue
+        R_now = cart.T_cmd()[:3, :3]
+        turn = np.cross(axis, [0.0, 0.0, 1.0])
+        tilt = float(np.arctan2(np.linalg.norm(turn), axis[2]))
+        turn = turn / max(float(np.linalg.norm(turn)), 1e-12)
+        table_z = lowest_corner_z(T_peg_table)
+        for f in (1.0, 0.5, 0.0):
+            R = so3_exp(f * tilt * turn) @ R_now
+            # Flange where the peg, hanging as T_fp, stands over its spot, lowest corner 1 cm up.
+            p = T_peg_table[:3, 3] - R @ T_fp[:3, 3]
+            p[2] = table_z + SET_DOWN_CLEARANCE_M - lowest_corner_z(_pose(R, np.zeros(3)) @ T_fp)
+            try:
+                cart.plan_to(_pose(R, p + [0.0, 0.0, 0.05]))
+                cart.move_to(_pose(R, p), settle_s=0.3)
+                break
+            except (IKError, PlanningError):
+                continue
+        else:
+            return  # cannot get there from here: let go where the hand is and look for it
+        try:
+            gap = lowest_corner_z(peg_pose()) - table_z
+        except TrackerLost:
+            return
+        step = float(np.clip(SET_DOWN_GAP_M - gap, -0.01, 0.02 + SET_DOWN_CLEARANCE_M))
+        try:
+            cart.move_by([0.0, 0.0, step], settle_s=0.3)
+        except IKError:
+            pass
+
     def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception | None) -> tuple[NDArray[np.float64], str]:
         """The tracker lost the peg, sees it where only a drop could have put it, sees it turned in
         the fingers, or the spiral ran out of time (err None): set it down where it first stood (a
@@ -319,8 +377,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         the table and how it was let go (for the reason a trial ends with); raises (err, or
         TrackerLost) if it is not found."""
         log.phase("recover", clock.now())
-        if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
-            tracker.carry(peg.peg_name, None)
+        if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name) and isinstance(err, (PegDropped, TrackerLost)):
+            tracker.carry(peg.peg_name, None)  # not in the hand (or not seen there): free
         T_fp, let_go = T_flange_peg_held, "unseen in the hand"
         if not isinstance(err, TrackerLost):
             try:  # still seen in the hand: set it down as it hangs now (it may have turned)
@@ -329,19 +387,11 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             except TrackerLost:
                 pass
         if T_fp is not None and not isinstance(err, PegDropped):
-            R = cart.T_cmd()[:3, :3]
-            # Flange where the peg, hanging as T_fp, has its lowest corner 1 cm above that spot.
-            corners = np.vstack([np.column_stack([peg.profile.vertices, np.full(len(peg.profile.vertices), z)])
-                                 for z in (0.0, peg.height_m)])
-            lowest = float(np.min(corners @ (R @ T_fp[:3, :3])[2]))
-            p = T_peg_table[:3, 3] + [0.0, 0.0, SET_DOWN_CLEARANCE_M - lowest] - R @ T_fp[:3, 3]
-            try:
-                cart.plan_to(_pose(R, p + [0.0, 0.0, 0.05]))
-                cart.move_to(_pose(R, p), settle_s=0.3)
-            except (IKError, PlanningError):
-                pass  # cannot get there from here: let go where the hand is and look for it
+            _set_down(T_fp, T_peg_table)
         hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
         log.hand_actions += 1
+        if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
+            tracker.carry(peg.peg_name, None)  # let go: it no longer moves with the hand
         clock.sleep(0.5)
         planner.scene.tool_spheres = list(base_spheres)
         for rise in (0.08, 0.04, 0.0):  # clear of the peg, as far as the arm reaches from here
@@ -450,7 +500,7 @@ def _align_yaw(ctx: ServoContext, symmetry: int, tol_rad: float = np.radians(0.3
             return
         T = ctx.arm.T_cmd()
         T[:3, :3] = _rot_z(-e) @ T[:3, :3]
-        ctx.arm.move_to(T, duration_s=0.5, settle_s=0.3)
+        ctx.arm.move_to(T, duration_s=max(0.5, abs(e) / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
         ctx.log.arm_steps += 1
 
 

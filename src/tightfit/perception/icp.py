@@ -46,7 +46,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
              stride: int = 2, tol_m: float = 0.006,
              others: list[tuple[str, NDArray]] = (), keep_start: bool = False,
              remap_degenerate: bool = False, rivals: list[NDArray] = (),
-             start_margin: float = 0.0) -> tuple[NDArray, float, float]:
+             start_margin: float = 0.0, hold_weak_turn: float = 0.0) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
     The model is rendered at T_prev (its visible surface only); observed points inside the
@@ -65,6 +65,12 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     the triangle, 1.6 -> 9.7 mm).
     rivals: other starting poses (e.g. the carrier's prediction beside a network's estimate);
     ICP starts from whichever of T_prev and these the depth image agrees with best.
+    hold_weak_turn (for a held object, whose start the hand's motion predicts): where the visible
+    surface constrains a turn about the object's own axis less than this fraction of its best
+    constrained direction, that turn stays at the start. The pear's near-round outline (0.01-0.04
+    from the camera; rectangle 0.06-0.12, triangle ~0.09) let ICP walk its yaw 30 deg in a
+    second while the fingers held it fast (traced, pear seed 3: truth minus flange yaw constant
+    to 0.1 deg).
     """
     o3d = open3d()
     view = _render_in_view(renderer, m, T_prev, K)
@@ -109,11 +115,14 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         # two the depth image agrees with better (a large step can also be a real one).
         candidates.append(_register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint()))
     normals = np.asarray(target.normals)
+    held_axis = _weak_own_axis(T_prev, model_pts, normals, c, m.radius_m, hold_weak_turn) if hold_weak_turn > 0 else None
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
         motion = inv(np.asarray(r.transformation))
         if remap_degenerate:
             motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m)
+        if held_axis is not None:
+            motion = _without_turn_about(motion, held_axis, c)
         T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
         agree, _ = depth_agreement(d_new, d_obs, tol_m)
@@ -160,6 +169,25 @@ def _well_constrained_part(motion: NDArray, reg, model_pts: NDArray, normals: ND
     xi = good @ (good.T @ xi)
     R2 = so3_exp(xi[:3] / radius_m)
     return make_T(R2, xi[3:] + centre - R2 @ centre)
+
+
+def _weak_own_axis(T_prev: NDArray, model_pts: NDArray, normals: NDArray, centre: NDArray, radius_m: float,
+                   ratio: float) -> NDArray | None:
+    """The object's own axis (camera frame) if the visible surface constrains a turn about it
+    less than ratio of its best constrained direction (point-to-plane information), else None."""
+    J = np.hstack([np.cross(model_pts - centre, normals) / radius_m, normals])
+    H = J.T @ J
+    e = np.concatenate([T_prev[:3, 2], np.zeros(3)])
+    return T_prev[:3, 2] if e @ H @ e < ratio * np.linalg.eigvalsh(H)[-1] else None
+
+
+def _without_turn_about(motion: NDArray, axis: NDArray, centre: NDArray) -> NDArray:
+    """The motion (camera frame) with its turn about axis through centre taken out."""
+    R = motion[:3, :3]
+    w = so3_log(R)
+    R2 = so3_exp(w - (w @ axis) * axis)
+    moved_centre = R @ centre + motion[:3, 3]
+    return make_T(R2, moved_centre - R2 @ centre)
 
 
 OTHER_OBJECT_TOL_M = 0.004  # choice: depth noise at ~0.7 m plus the other object's tracking error

@@ -37,6 +37,10 @@ POLISH_START_MARGIN = 0.05
 # ~100 deg in one frame); the carried peg moves under ~3 mm and ~1 deg a frame.
 POLISH_MAX_STEP_M = 0.008
 POLISH_MAX_STEP_RAD = float(np.radians(6.0))
+# choice: a held peg's turn about its own axis is left to the hand's motion where the view
+# constrains it less than this (see icp_step; measured in hand from the workcell camera: pear
+# 0.01-0.04, rectangle 0.06-0.12, triangle 0.09; round pegs ~0)
+HOLD_WEAK_TURN = 0.05
 
 
 class LearnedTracker(Tracker):
@@ -125,7 +129,8 @@ class LearnedTracker(Tracker):
                                        tol_m=POLISH_TOL_M, others=others, keep_start=True,
                                        remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
-                                       start_margin=POLISH_START_MARGIN)
+                                       start_margin=POLISH_START_MARGIN,
+                                       hold_weak_turn=HOLD_WEAK_TURN if self.is_carried(name) else 0.0)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name].centre):
