@@ -187,29 +187,6 @@ def test_a_static_object_without_evidence_is_hidden_not_lost(pear_models):
     assert np.allclose(poses["pear_hole"].T_world_obj, T_hole)
 
 
-class _FitsOneMillimetreHigher(Tracker):
-    """Every fit confidently lands 1 mm above where the frame started (a hole's fit pulled up by
-    a peg hovering over it)."""
-
-    def _track(self, frame, starts):
-        return {n: (T @ make_T(np.eye(3), [0.0, 0.0, 0.001]), 1.0, True) for n, T in starts.items()}
-
-
-def test_a_static_object_stays_near_where_it_was_detected(pear_models):
-    """Evidence may refine a static hole, never lift it off the table: after 3 s of fits each
-    pulling it up, the hole is within the bound of where it was detected; the free peg went along
-    (sliding a hole along the table is followed: test_a_static_object_is_only_nudged_by_each_frame)."""
-    clock = FakeClock()
-    tr = _FitsOneMillimetreHigher(FakeCamera(clock, _empty_frames), clock, list(pear_models), static=("pear_hole",))
-    T_peg, T_hole = make_T(np.eye(3), [0.0, 0.0, 0.6]), make_T(np.eye(3), [0.1, 0.0, 0.7])
-    tr.initialize({"pear": T_peg, "pear_hole": T_hole})
-    tr.spin(3.0)
-    poses = tr.get_poses()
-    moved = {n: np.linalg.norm(poses[n].T_world_obj[:3, 3] - T[:3, 3]) for n, T in (("pear", T_peg), ("pear_hole", T_hole))}
-    assert moved["pear"] > 0.05 and not poses["pear"].lost
-    assert 0.002 < moved["pear_hole"] <= tr.static_max_lift_m and not poses["pear_hole"].lost
-
-
 def test_out_of_view_object_is_lost(pear_models):
     from tightfit.perception.icp import ICPTracker
 

@@ -39,7 +39,6 @@ class _TrackState:
     time_s: float = -1.0
     velocity_m_s: NDArray[np.float64] | None = None  # camera frame, of the object's origin
     carrier: object = None  # callable -> world pose of what holds the object (see Tracker.carry)
-    T_cam_start: NDArray[np.float64] | None = None  # where it was (re)initialised
     T_world_carrier: NDArray[np.float64] | None = None  # its pose at the last processed frame
 
 
@@ -80,7 +79,7 @@ class Tracker(ABC):
             T = np.asarray(T, dtype=float)
             if T.shape != (4, 4) or not np.all(np.isfinite(T)):
                 raise PerceptionError(f"initial pose of {name!r} must be a finite 4x4 matrix")
-            self._state[name] = _TrackState(T_cam_obj=self._T_cam_world @ T, T_cam_start=self._T_cam_world @ T)
+            self._state[name] = _TrackState(T_cam_obj=self._T_cam_world @ T)
         self._on_initialized(list(T_world_objs))
 
     def reinitialize(self, names: list[str] | None = None, estimator=None) -> dict[str, bool]:
@@ -179,16 +178,6 @@ class Tracker(ABC):
             s.confidence = confidence
             if ok and name in self.static:
                 T_cam_obj = _blend(s.T_cam_obj, T_cam_obj, self.static_gain)
-                # A static object rests on the table: it may be slid along it (the paper's
-                # disturbance test moves the hole), never lifted off it or tipped. A refinement
-                # that would take it higher or lower, or tilt it, further than the detection's
-                # error is a fit to something else (a pear hovering over its hole pulled the hole
-                # 24 cm up with it, at 6 Hz, while the controller held the peg above the "rim":
-                # traced, pear seed 3).
-                start_w, new_w = self.T_world_cam @ s.T_cam_start, self.T_world_cam @ T_cam_obj
-                tilted = np.arccos(np.clip(new_w[:3, 2] @ start_w[:3, 2], -1.0, 1.0))
-                if abs(new_w[2, 3] - start_w[2, 3]) > self.static_max_lift_m or tilted > self.static_max_tilt_rad:
-                    ok = False
             if ok:
                 if 0.0 < dt < 0.2:  # consecutive good frames: update the motion estimate
                     s.velocity_m_s = (T_cam_obj[:3, 3] - s.T_cam_obj[:3, 3]) / dt
@@ -209,10 +198,6 @@ class Tracker(ABC):
 
     static_gain = 0.15  # choice: a static object's pose averages its last ~7 refinements (1.2 s)
     static_every = 5  # choice: refine static objects at 6 Hz
-    # choice: how far refinements may lift or tilt a static object from where it was detected
-    # (the initial estimate is within 2 mm / 2 deg of the truth on the benchmark, 5 / 5 its target)
-    static_max_lift_m = 0.005
-    static_max_tilt_rad = np.radians(5.0)
     lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
     # choice: fraction of the last frame-to-frame translation carried into the next frame's
     # starting pose (a damped constant-velocity prior): a carried peg moves up to ~2 mm a frame
