@@ -55,9 +55,9 @@ OUT_OF_REACH_MM = 20.0
 SET_DOWN_CLEARANCE_M = 0.01  # a peg set down to be grasped again is carried to its lowest corner this high
 SET_DOWN_GAP_M = 0.003  # and then, as the tracker sees it, lowered to this gap before the fingers open
 RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hole by this per action
-# choice: how fast the wrist turns a held peg to the hole's yaw. At 0.5 s for any turn (up to
-# 400 deg/s) a pear slipped about its axis in the fingers, which the tracker, moving it with the
-# hand, did not see: 45 deg of yaw error by the rim (traced, pear seed 3).
+# choice: how fast the wrist turns a held peg to the hole's yaw. In 0.5 s for any turn (a pear's
+# 200 deg turn) the tracked yaw was 47 deg off at the end of it; at 60 deg/s, within 1.2 deg
+# (traced, pear seed 3).
 ALIGN_YAW_RATE_RAD_S = np.radians(60.0)
 MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
 
@@ -323,13 +323,11 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     def lowest_corner_z(T_world_peg: NDArray[np.float64]) -> float:
         return float(np.min((peg_corners @ T_world_peg[:3, :3].T)[:, 2]) + T_world_peg[2, 3])
 
-    def _set_down(T_fp: NDArray[np.float64], T_peg_table: NDArray[np.float64]) -> None:
+    def set_down(T_fp: NDArray[np.float64], T_peg_table: NDArray[np.float64]) -> None:
         """Carry the peg, hanging as T_fp, back to where it stood, upright and just above the table.
 
         Up first: a peg still in or on the hole jammed there when the hand moved off sideways,
-        and was pulled from the fingers (traced, rectangle seed 0), and a planner
-        started in contact with the hole failed, which dropped the peg from where the hand was
-        (pear seed 3). A peg let go leaning, as it hangs after a slip, falls over (6 of 17 failed
+        and was pulled from the fingers (traced, rectangle seed 0). A peg let go leaning, as it hangs after a slip, falls over (6 of 17 failed
         learned trials): the flange turns it upright, as far as the wrist reaches. The arm misses
         its target by centimetres, so the last stretch down is measured on the tracked peg."""
         axis = cart.T_cmd()[:3, :3] @ T_fp[:3, 2]  # the peg's axis in the world
@@ -387,7 +385,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             except TrackerLost:
                 pass
         if T_fp is not None and not isinstance(err, PegDropped):
-            _set_down(T_fp, T_peg_table)
+            set_down(T_fp, T_peg_table)
         hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
         log.hand_actions += 1
         if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
