@@ -375,8 +375,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         the table and how it was let go (for the reason a trial ends with); raises (err, or
         TrackerLost) if it is not found."""
         log.phase("recover", clock.now())
-        if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name) and isinstance(err, (PegDropped, TrackerLost)):
+        held = getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name)
+        if held and isinstance(err, (PegDropped, TrackerLost)):
             tracker.carry(peg.peg_name, None)  # not in the hand (or not seen there): free
+            held = False
         T_fp, let_go = T_flange_peg_held, "unseen in the hand"
         if not isinstance(err, TrackerLost):
             try:  # still seen in the hand: set it down as it hangs now (it may have turned)
@@ -388,7 +390,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             set_down(T_fp, T_peg_table)
         hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
         log.hand_actions += 1
-        if getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name):
+        if held:
             tracker.carry(peg.peg_name, None)  # let go: it no longer moves with the hand
         clock.sleep(0.5)
         planner.scene.tool_spheres = list(base_spheres)
