@@ -7,11 +7,14 @@ stays put. The "in_hand" sequence instead holds the lifted peg above its hole an
 the fingers, as Algorithm 2 does: slowly about each palm axis and back, then a sudden turn of
 the kind a peg makes when it snaps free of a jam. Every camera frame (30 Hz of simulated time)
 each tracker under test updates, and the ground truth is recorded next to its estimates.
+Once the fingers close, each tracker is told the peg is carried by the hand (the flange pose
+from the encoders through the arm's nominal model), as the controller tells it in a trial.
 Ground truth is read here only to score.
 """
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -100,19 +103,32 @@ def run_sequence(peg: str | Profile, trackers: dict[str, type], seed: int, durat
                 rec.est[tname][n].append(p.T_world_obj)
                 rec.lost[tname][n].append(p.lost)
 
+    def grasped(flange_fk) -> None:
+        # As the controller does from its grasp on: the peg now moves with the hand, whose pose
+        # the encoders give through the arm's nominal model.
+        for tr in inst.values():
+            tr.carry(peg_m.name, flange_fk)
+
     wc.add_observer(observe, wc.model.opt.timestep)
     observe(wc)
-    (_carry_motion if motion == "carry" else _in_hand_motion)(wc, duration_s)
+    (_carry_motion if motion == "carry" else _in_hand_motion)(wc, duration_s, grasped)
     info["frames"] = len(rec.times_s)
     info["sim_seconds"] = round(clock.now(), 2)
     wc.close()
     return rec, info
 
 
-def _carry_motion(wc: Workcell, duration_s: float) -> None:
-    """Grasp, lift, carry over the hole, tilt and lower, circle, lift; then wait to duration_s."""
-    clock = wc.robot.clock
+def _grasp(wc: Workcell, grasped: Callable) -> tuple:
     mover, at, R = scripted_grasp(wc)
+    grasped(lambda: mover.kin.fk(wc.arm.joint_positions()))
+    return mover, at, R
+
+
+def _carry_motion(wc: Workcell, duration_s: float, grasped: Callable) -> None:
+    """Grasp, lift, carry over the hole, tilt and lower, circle, lift; then wait to duration_s.
+    grasped(flange_fk) is called once the fingers have closed."""
+    clock = wc.robot.clock
+    mover, at, R = _grasp(wc, grasped)
     gt = wc.ground_truth()
     peg_at_grasp = gt.T_world_peg()[:3, 3]
     off = at - peg_at_grasp  # flange relative to the peg's base, world axes
@@ -133,12 +149,12 @@ def _carry_motion(wc: Workcell, duration_s: float) -> None:
         clock.sleep(duration_s - clock.now())
 
 
-def _in_hand_motion(wc: Workcell, duration_s: float) -> None:
+def _in_hand_motion(wc: Workcell, duration_s: float, grasped: Callable) -> None:
     """Grasp, lift over the hole, then turn the peg in the fingers (palm y, palm x, each out and
     back over 1-1.5 s, as the rotation servo does) and once suddenly (0.15 s); wait to duration_s.
     The grasp closes at about 10 s and the turns run from about 15 s to 23 s."""
     clock = wc.robot.clock
-    mover, at, R = scripted_grasp(wc)
+    mover, at, R = _grasp(wc, grasped)
     gt = wc.ground_truth()
     off = at - gt.T_world_peg()[:3, 3]
     mover.move_to(at + [0, 0, 0.12], R, duration_s=2.0, n=4)
