@@ -17,7 +17,7 @@ from tightfit.control.tracking import ObjectPose, TrackerLost
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
 from tightfit.robot.wam import WamKinematics, WamParams
-from tightfit.geometry.insertion import tilt_about
+from tightfit.geometry.insertion import tilt_about, yaw_error_rad
 
 
 class FakeClock(Clock):
@@ -324,6 +324,56 @@ def test_spiral_backs_a_tilted_peg_out_of_the_hole() -> None:
                                 backout_tilt_rad=np.radians(4.0))
     assert world.T_world_peg()[2, 3] - world.T_world_hole[2, 3] > 0.025  # lifted back to the rim
     assert world.T_world_peg()[2, 3] > z0
+
+
+@pytest.mark.parametrize("search_rad", [0.0, np.radians(8.0)])
+def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_rad) -> None:
+    """The tracker reads the peg's yaw 5 deg off (a near-round outline in the fingers): the yaw
+    servo lines the wrong yaw up and the peg, turning with the wrist, sits on the rim. It goes in
+    only within 1 deg of the hole's yaw. The yaw search swings through that; without it the
+    spiral times out."""
+    world = FakeWorld()
+    hang = world.T_world_peg
+    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+    rim_z = world.T_world_hole[2, 3] + 0.025
+
+    def yaw_of(T):
+        return float(np.arctan2(T[1, 0], T[0, 0]))
+
+    yaw0 = yaw_of(world.arm.T_world_flange())
+
+    def turning_with_the_wrist():
+        T = hang()
+        turn = np.angle(np.exp(1j * (yaw_of(world.arm.T_world_flange()) - yaw0)))
+        T[:3, :3] = _rot_z(turn) @ T[:3, :3]
+        # Misaligned it rests on the rim; aligned it goes down to the floor.
+        T[2, 3] = max(T[2, 3], rim_z if abs(yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
+        return T
+
+    world.T_world_peg = turning_with_the_wrist
+    clean = world.get_poses
+
+    def yaw_biased():
+        poses = clean()
+        T = poses["peg"].T_world_obj.copy()
+        T[:3, :3] = _rot_z(np.radians(5.0)) @ T[:3, :3]
+        poses["peg"] = ObjectPose("peg", T, 1.0, False, world.clock.now())
+        return poses
+
+    world.get_poses = yaw_biased
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=60, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
+                              yaw_search_rad=search_rad)
+    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    if search_rad:
+        assert seated and depth < 0.001
+    else:
+        assert not seated and depth >= 0.025
+
+
+def _rot_z(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def test_spiral_gives_up_on_a_peg_turned_far_in_the_fingers_but_not_on_a_passing_tilt() -> None:

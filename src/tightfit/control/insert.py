@@ -312,6 +312,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   upright_gain_per_s=config.spiral_upright_gain_per_s,
                                   upright_when_entered=config.spiral_upright_when_entered,
                                   max_drag_m=config.spiral_max_drag_m,
+                                  yaw_search_rad=config.spiral_yaw_search_rad if symmetry < 12 else 0.0,
                                   yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
                                   if config.spiral_yaw_servo else None)
         log.phase("done", clock.now())

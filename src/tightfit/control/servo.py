@@ -198,7 +198,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      max_yaw_turn_rad: float = np.radians(10.0), seated_hold_s: float = 0.5,
                      inside_xy_m: float = 0.005, inside_tilt_rad: float = np.radians(6.0),
                      slipped_tilt_rad: float = np.radians(15.0), slipped_s: float = 3.0,
-                     max_drag_m: float = float("inf")) -> bool:
+                     max_drag_m: float = float("inf"), yaw_search_rad: float = 0.0,
+                     yaw_search_after_s: float = 8.0, yaw_search_period_s: float = 30.0,
+                     yaw_search_in_m: float = 0.003) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -217,6 +219,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     inside_xy of its axis, inside_tilt of upright), for seated_hold_s (True), or on timeout.
     The arm centres only as far as the peg follows the hand: the hand's commanded offset from the
     tracked peg may drift by at most max_drag from where it started.
+    An outline that fits at one yaw only (yaw_error given) is also searched for by touch in yaw:
+    after yaw_search_after_s of pushing on the rim without entering, the yaw servo's target
+    swings about the tracked alignment, out to +-yaw_search_rad over yaw_search_period_s (the
+    tracker cannot always see a near-round outline's yaw in the fingers: traced, pear seeds 1
+    and 8 sat on the rim 6-9 deg off for 100 s). The swing stands still once the peg reads
+    yaw_search_in deep.
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
@@ -228,6 +236,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
     yaw_turned = 0.0
+    pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the yaw search's clock)
     low_since = None
     tilted_since = None
     backout_t0, backout_depth0, backout_rise = None, 0.0, 0.0
@@ -291,6 +300,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             commanded_descent = (depth0 - depth)  # restart the preload count from here
         else:
             want_down = (depth0 - depth) + max_preload_m - commanded_descent
+        # The yaw search's clock runs while the peg is not yet well in (a tracker's millimetre
+        # of depth error reads a peg on the rim as "entered": that must not stop the search).
+        if not hover and depth > ctx.hole_depth_m - yaw_search_in_m:
+            pushed_s += action_s
         dz = float(np.clip(want_down, -descend_m_s * action_s, descend_m_s * action_s))
         if backing_out and dz < 0:
             if backout_rise - (depth - backout_depth0) > max_preload_m:
@@ -322,10 +335,13 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
-            yaw_step = float(np.clip(-yaw_gain * yaw_error(T_peg, T_hole), -max_yaw_step_rad, max_yaw_step_rad))
+            ts = max(0.0, pushed_s - yaw_search_after_s)
+            swing = yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
+            yaw_step = float(np.clip(-yaw_gain * (yaw_error(T_peg, T_hole) - swing), -max_yaw_step_rad, max_yaw_step_rad))
             # A peg that slips in the fingers does not follow the wrist: bound the total turn so
             # the servo cannot wind the wrist into its joint limit.
-            yaw_step = float(np.clip(yaw_turned + yaw_step, -max_yaw_turn_rad, max_yaw_turn_rad)) - yaw_turned
+            turn_max = max_yaw_turn_rad + yaw_search_rad
+            yaw_step = float(np.clip(yaw_turned + yaw_step, -turn_max, turn_max)) - yaw_turned
             yaw_turned += yaw_step
             c, s_ = np.cos(yaw_step), np.sin(yaw_step)
             T_cmd[:3, :3] = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ T_cmd[:3, :3]

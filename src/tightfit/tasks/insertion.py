@@ -43,6 +43,9 @@ class InsertionConfig:
     # circles, are unaffected: their yaw error is 0). Every non-round peg needs it: 1.5 deg of
     # yaw moves the pear's edge by ~0.5 mm against 0.125 mm of clearance per side.
     spiral_yaw_servo: bool = True
+    # Swing the yaw target this far about the tracked alignment once the peg has pushed on the
+    # rim for a while without entering (outlines that fit at one yaw; the pear's is hard to see).
+    spiral_yaw_search_rad: float = np.radians(15.0)
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
