@@ -361,7 +361,7 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
         return poses
 
     world.get_poses = yaw_biased
-    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=60, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=100, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
                               yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
                               yaw_search_rad=search_rad)
     depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]

@@ -44,8 +44,8 @@ class InsertionConfig:
     # yaw moves the pear's edge by ~0.5 mm against 0.125 mm of clearance per side.
     spiral_yaw_servo: bool = True
     # Swing the yaw target this far about the tracked alignment once the peg has pushed on the
-    # rim for a while without entering (outlines that fit at one yaw; the pear's is hard to see).
-    spiral_yaw_search_rad: float = np.radians(15.0)
+    # rim for a while without going in (0: off; see default_config for the pear).
+    spiral_yaw_search_rad: float = 0.0
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
@@ -65,6 +65,13 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
     """The tuned configuration for a task. Every peg, a user-defined outline included, gets the
     same numbers: the controller is geometry-agnostic (d_o, h and beta0 come from the outline
     and the grasp), except where a peg needs its own numbers."""
+    if task == "pear":
+        # Its near-round outline hides its yaw in the fingers (the point-to-plane information of
+        # that turn is 1-4 % of the best direction's): search it by touch on the rim. Learned
+        # tracker, seeds 1 and 8: spiral timeouts 6-9 deg off without, inserted with. Only here:
+        # for every outline (12 seeds, e826ee5 -> bedb5da) the oracle's triangle, rectangle and
+        # pear lost 1-2 trials each, where the swing turned a correctly read peg away.
+        return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0))
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
