@@ -199,7 +199,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      inside_xy_m: float = 0.005, inside_tilt_rad: float = np.radians(6.0),
                      slipped_tilt_rad: float = np.radians(15.0), slipped_s: float = 3.0,
                      max_drag_m: float = float("inf"), yaw_search_rad: float = 0.0,
-                     yaw_search_after_s: float = 20.0, yaw_search_period_s: float = 40.0,
+                     yaw_search_after_s: float = 20.0, yaw_search_period_s: float = 30.0,
                      yaw_search_in_m: float = 0.003) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 

@@ -71,7 +71,7 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
         # tracker, seeds 1 and 8: spiral timeouts 6-9 deg off without, inserted with. Only here:
         # for every outline (12 seeds, e826ee5 -> bedb5da) the oracle's triangle, rectangle and
         # pear lost 1-2 trials each, where the swing turned a correctly read peg away.
-        return InsertionConfig(spiral_yaw_search_rad=np.radians(10.0))
+        return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0))
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
