@@ -18,6 +18,7 @@ from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
 from tightfit.robot.wam import WamKinematics, WamParams
 from tightfit.geometry.insertion import tilt_about, yaw_error_rad
+from tightfit.perception.se3 import so3_exp
 
 
 class FakeClock(Clock):
@@ -345,7 +346,7 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
     def turning_with_the_wrist():
         T = hang()
         turn = np.angle(np.exp(1j * (yaw_of(world.arm.T_world_flange()) - yaw0)))
-        T[:3, :3] = _rot_z(turn) @ T[:3, :3]
+        T[:3, :3] = so3_exp([0.0, 0.0, turn]) @ T[:3, :3]
         # Misaligned it rests on the rim; aligned it goes down to the floor.
         T[2, 3] = max(T[2, 3], rim_z if abs(yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
         return T
@@ -356,7 +357,7 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
     def yaw_biased():
         poses = clean()
         T = poses["peg"].T_world_obj.copy()
-        T[:3, :3] = _rot_z(np.radians(5.0)) @ T[:3, :3]
+        T[:3, :3] = so3_exp([0.0, 0.0, np.radians(5.0)]) @ T[:3, :3]
         poses["peg"] = ObjectPose("peg", T, 1.0, False, world.clock.now())
         return poses
 
@@ -369,11 +370,6 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
         assert seated and depth < 0.001
     else:
         assert not seated and depth >= 0.025
-
-
-def _rot_z(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def test_spiral_gives_up_on_a_peg_turned_far_in_the_fingers_but_not_on_a_passing_tilt() -> None:
