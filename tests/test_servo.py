@@ -327,6 +327,50 @@ def test_spiral_backs_a_tilted_peg_out_of_the_hole() -> None:
     assert world.T_world_peg()[2, 3] > z0
 
 
+@pytest.mark.parametrize("resume", [False, True])
+def test_spiral_pushes_on_once_a_backed_out_peg_is_straight_in_the_hole(resume) -> None:
+    """A peg 5 mm in wedges at 8 deg; the back-out straightens it within 0.6 s. Told to resume,
+    the spiral pushes it on from there (it never leaves the hole); else it pulls out to the rim."""
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.020]  # 5 mm in
+    R_tilted = tilt_about(np.array([1.0, 0.0]), np.radians(8.0))
+    world.hand.R_palm_peg = lambda: R_tilted if world.clock.now() < 0.6 else np.eye(3)
+    clean, highest = world.get_poses, [0.0]
+
+    def watched():
+        highest[0] = max(highest[0], world.T_world_peg()[2, 3] - world.T_world_hole[2, 3])
+        return clean()
+
+    world.get_poses = watched
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=8, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                              backout_tilt_rad=np.radians(4.0), resume_when_straight=resume)
+    if resume:
+        assert seated and highest[0] < 0.025
+    else:
+        assert highest[0] > 0.025  # pulled out above the rim
+
+
+@pytest.mark.parametrize("hover_when_tilted", [False, True])
+def test_spiral_does_not_push_a_peg_tilted_on_the_rim_until_its_own_hover_budget_is_spent(hover_when_tilted) -> None:
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+    R_tilted = tilt_about(np.array([1.0, 0.0]), np.radians(6.0))
+    world.hand.R_palm_peg = lambda: R_tilted  # the hand cannot straighten it
+    kw = dict(amplitude_rad=0.0, period_s=2, descend_m_s=0.004, max_hover_s=1.0,
+              backout_tilt_rad=np.radians(4.0), hover_when_tilted=hover_when_tilted)
+    spiral_insertion(_ctx(world), 0.001, timeout_s=1.8, **kw)
+    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    if hover_when_tilted:
+        assert depth > 0.025  # still hovering over the rim after the 1 s budget for a fine reading
+        world = FakeWorld()
+        world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]
+        world.hand.R_palm_peg = lambda: R_tilted
+        spiral_insertion(_ctx(world), 0.001, timeout_s=4.0, **kw)
+        assert world.T_world_peg()[2, 3] - world.T_world_hole[2, 3] < 0.025  # its own budget spent too
+    else:
+        assert depth < 0.025  # pushed once the hover budget was spent
+
+
 @pytest.mark.parametrize("search_rad", [0.0, np.radians(8.0)])
 def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_rad) -> None:
     """The tracker reads the peg's yaw 5 deg off (a near-round outline in the fingers): the yaw

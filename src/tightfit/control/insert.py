@@ -53,6 +53,7 @@ DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
 # a large angle; fallen pegs beyond the arm missed by 56-250 mm)
 OUT_OF_REACH_MM = 20.0
 SET_DOWN_CLEARANCE_M = 0.01  # a peg set down to be grasped again is carried to its lowest corner this high
+SET_DOWN_OPEN_S = 0.5
 SET_DOWN_GAP_M = 0.003  # and then, as the tracker sees it, lowered to this gap before the fingers open
 RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hole by this per action
 # choice: how fast the wrist turns a held peg to the hole's yaw. In 0.5 s for any turn (a pear's
@@ -312,6 +313,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   upright_gain_per_s=config.spiral_upright_gain_per_s,
                                   upright_when_entered=config.spiral_upright_when_entered,
                                   max_drag_m=config.spiral_max_drag_m,
+                                  resume_when_straight=config.spiral_resume_when_straight,
+                                  hover_when_tilted=config.spiral_hover_when_tilted,
+                                  max_yaw_turn_rad=config.spiral_max_yaw_turn_rad,
                                   yaw_search_rad=config.spiral_yaw_search_rad if symmetry < 12 else 0.0,
                                   yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
                                   if config.spiral_yaw_servo else None)
@@ -389,7 +393,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 pass
         if T_fp is not None and not isinstance(err, PegDropped):
             set_down(T_fp, T_peg_table)
-        hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
+        hand.set_actuators(openhand.OPEN_COMMAND, SET_DOWN_OPEN_S)
         log.hand_actions += 1
         if held:
             tracker.carry(peg.peg_name, None)  # let go: it no longer moves with the hand

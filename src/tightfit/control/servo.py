@@ -200,7 +200,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      slipped_tilt_rad: float = np.radians(15.0), slipped_s: float = 3.0,
                      max_drag_m: float = float("inf"), yaw_search_rad: float = 0.0,
                      yaw_search_after_s: float = 20.0, yaw_search_period_s: float = 30.0,
-                     yaw_search_in_m: float = 0.003) -> bool:
+                     yaw_search_in_m: float = 0.003, resume_when_straight: bool = False,
+                     hover_when_tilted: bool = False) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -225,6 +226,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     tracker cannot always see a near-round outline's yaw in the fingers: traced, pear seeds 1
     and 8 sat on the rim 6-9 deg off for 100 s). The swing stands still once the peg reads
     yaw_search_in deep.
+    resume_when_straight: a back-out that began tilted ends, and the push resumes, as soon as the
+    peg reads upright (within hover_tilt) while still in the hole; else it pulls on to the rim
+    (traced, rectangle seed 4: straightened to 0.4 deg 3 mm in, pulled out, and on the rim it
+    turned 18 deg in yaw and slipped). hover_when_tilted: a peg on the rim tilted past
+    backout_tilt hovers (and straightens) for up to another max_hover_s once that is spent.
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
@@ -235,11 +241,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     commanded_descent = 0.0
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
+    tilted_hover_s = 0.0
     yaw_turned = 0.0
     pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the yaw search's clock)
     low_since = None
     tilted_since = None
-    backout_t0, backout_depth0, backout_rise = None, 0.0, 0.0
+    backout_t0, backout_depth0, backout_rise, backout_tilt0 = None, 0.0, 0.0, 0.0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
@@ -284,14 +291,24 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             best_depth, t_best = depth, now  # still going in
         if entered and not backing_out and (tilt > backout_tilt_rad or now - t_best > stall_s):
             backing_out = True  # tilted into a wedge, or jammed: pull out to the rim and retry
-            backout_t0, backout_depth0, backout_rise = now, depth, 0.0
+            backout_t0, backout_depth0, backout_rise, backout_tilt0 = now, depth, 0.0, tilt
+        if (resume_when_straight and backing_out and backout_tilt0 > hover_tilt_rad
+                and tilt < hover_tilt_rad and depth < ctx.hole_depth_m - entered_m):
+            backing_out, t_best, best_depth = False, now, depth  # straightened in the hole: push on
         if backing_out and now - backout_t0 > stall_s and depth - backout_depth0 < 0.001:
             backing_out, t_best, best_depth = False, now, depth  # stuck fast: push and spiral again
         if depth > ctx.hole_depth_m:
             entered = backing_out = False  # out (again): straighten and centre before pushing
         # A tracker that cannot resolve hover_xy keeps reading "off centre": after max_hover_s
         # of hovering in all, stop trusting the reading and let the spiral search by touch.
+        # A tilt past backout_tilt is no fine reading to distrust: pushing it snapped a peg on
+        # the rim from 4 to 14 deg in the fingers (traced, rectangle seed 0), so it hovers on, on a
+        # budget of its own (a hand that cannot straighten it hovered a trial away: rectangle 1).
+        tilted_hover = hover_when_tilted and not entered and tilt > backout_tilt_rad and tilted_hover_s < max_hover_s
         hover = not entered and (xy_err > hover_xy_m or tilt > hover_tilt_rad) and hovered_s < max_hover_s
+        if tilted_hover and not hover:
+            tilted_hover_s += action_s
+        hover = hover or tilted_hover
         if hover or backing_out:
             hovered_s += action_s
             # Hold the peg's bottom half a millimetre above the rim (a height, not a preload:

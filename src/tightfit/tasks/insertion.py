@@ -49,6 +49,13 @@ class InsertionConfig:
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
+    # A back-out that began tilted stops once the peg reads upright inside the hole, and pushes on
+    spiral_resume_when_straight: bool = True
+    spiral_hover_when_tilted: bool = True  # on the rim, tilted past backout_tilt: never push
+    # How far the spiral's yaw servo may turn the wrist in all (a peg slipping in the fingers does
+    # not follow it). 20 deg: a rectangle twisted 13-16 deg on the rim sat there 100 s at 10 deg
+    # (traced, oracle seed 3); oracle 12 seeds, every peg: 57 -> 58/60.
+    spiral_max_yaw_turn_rad: float = np.radians(20.0)
     spiral_stall_s: float = 6.0  # an entered peg that goes no deeper for this long backs out
     spiral_centring_gain: float = 0.2  # fraction of the tracked xy error the arm removes per action (0.5: oscillates)
     spiral_upright_gain_per_s: float = 1.0  # hand rate per rad of tracked tilt while spiralling
@@ -71,7 +78,8 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
         # tracker, seeds 1 and 8: spiral timeouts 6-9 deg off without, inserted with. Only here:
         # for every outline (12 seeds, e826ee5 -> bedb5da) the oracle's triangle, rectangle and
         # pear lost 1-2 trials each, where the swing turned a correctly read peg away.
-        return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0))
+        # The search turns on top of the bound; the pear's total stays at 10 + 15 deg as measured.
+        return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0), spiral_max_yaw_turn_rad=np.radians(10.0))
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
