@@ -28,6 +28,7 @@ from tightfit.control.servo import (
 from tightfit.control.tracking import PoseTracker, TrackerLost, poses_or_raise
 from tightfit.geometry.insertion import (
     edge_target,
+    fits_any_yaw,
     manipulation_frame,
     narrow_axis,
     rotational_symmetry_order,
@@ -127,7 +128,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     ctx = ServoContext(arm=cart, hand=hand, clock=clock, tracker=tracker, policy=policy,
                        peg=peg.peg_name, hole=peg.hole_name, T_peg_M=frame.T_peg_M(),
                        hole_depth_m=peg.hole_depth_m, log=log if log is not None else EventLog(),
-                       any_yaw=symmetry >= 12)
+                       any_yaw=fits_any_yaw(symmetry))
     log = ctx.log
 
     base_spheres = list(planner.scene.tool_spheres)
@@ -316,7 +317,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   resume_when_straight=config.spiral_resume_when_straight,
                                   hover_when_tilted=config.spiral_hover_when_tilted,
                                   max_yaw_turn_rad=config.spiral_max_yaw_turn_rad,
-                                  yaw_search_rad=config.spiral_yaw_search_rad if symmetry < 12 else 0.0,
+                                  yaw_search_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_yaw_search_rad,
                                   yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
                                   if config.spiral_yaw_servo else None)
         log.phase("done", clock.now())
@@ -444,7 +445,7 @@ def _plan_above_hole(cart: CartesianArm, goal: NDArray[np.float64], T_hole: NDAr
     cannot reach the goal (a joint limit: traced on a large and a small circle), the same
     approach turned about the hole's axis by a symmetry of the outline (any angle for a circle)
     is the same task for the peg and the hole, and often in reach."""
-    if symmetry >= 12:
+    if fits_any_yaw(symmetry):
         turns = [0.0, *(sgn * a for a in np.radians([45.0, 90.0, 135.0]) for sgn in (1.0, -1.0)), np.pi]
     else:
         turns = sorted(((2.0 * np.pi * k / symmetry + np.pi) % (2.0 * np.pi) - np.pi for k in range(symmetry)),

@@ -161,11 +161,20 @@ def edge_target(d_o_m: float, h_m: float, beta_rad: float) -> tuple[float, float
     return float(offset), float(height)
 
 
-def rotational_symmetry_order(profile: Profile, tol_m: float = 0.2e-3, max_order: int = 12) -> int:
+# A symmetry order this high means "fits at any yaw" (a polygonised circle returns its vertex
+# count, capped here): the one threshold every yaw decision shares.
+ANY_YAW_ORDER = 12
+
+
+def fits_any_yaw(order: int) -> bool:
+    """Whether an outline of this rotational symmetry order fits its hole at any yaw."""
+    return order >= ANY_YAW_ORDER
+
+
+def rotational_symmetry_order(profile: Profile, tol_m: float = 0.2e-3, max_order: int = ANY_YAW_ORDER) -> int:
     """Largest k <= max_order such that turning the outline by 2 pi / k maps it onto itself.
 
-    A polygonised circle returns its vertex count (capped at max_order): treat k >= max_order
-    as "any yaw fits".
+    A polygonised circle returns its vertex count (capped at max_order): see fits_any_yaw.
     """
     # Compare support functions (extent in every direction), not vertices: a 64-gon circle is
     # symmetric to within 0.03 mm under any turn even though its vertices do not line up.
@@ -183,8 +192,8 @@ def rotational_symmetry_order(profile: Profile, tol_m: float = 0.2e-3, max_order
 
 def yaw_error_rad(R_world_peg: NDArray[np.float64], R_world_hole: NDArray[np.float64], order: int) -> float:
     """Smallest yaw (about the hole's z) that turns the peg's outline onto the hole's, modulo
-    the outline's symmetry; 0 for outlines that fit at any yaw (order >= 12)."""
-    if order >= 12:
+    the outline's symmetry; 0 for outlines that fit at any yaw (fits_any_yaw)."""
+    if fits_any_yaw(order):
         return 0.0
     x = R_world_hole.T @ R_world_peg[:, 0]
     yaw = np.arctan2(x[1], x[0])

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tightfit.geometry.insertion import rotational_symmetry_order
+from tightfit.geometry.insertion import fits_any_yaw, rotational_symmetry_order
 from tightfit.geometry.profiles import Profile, get_profile
 from tightfit.perception.models import CheckerTexture, ObjectModel, box_mesh, merge_meshes
 from tightfit.sim.objects import (HOLE_FLOOR_THICKNESS_M, HOLE_RGBA, PEG_COLOURS, PEG_HEIGHT_M,
@@ -24,7 +24,7 @@ def _rot_z(a: float) -> np.ndarray:
 def profile_symmetries(profile: Profile) -> tuple[list[np.ndarray], bool]:
     """Rotations about z that map the outline onto itself (and whether it is a circle)."""
     order = rotational_symmetry_order(profile)
-    if order >= 12:  # fits at any yaw (geometry.insertion's convention)
+    if fits_any_yaw(order):
         return [], True
     return [_rot_z(2 * np.pi * k / order) for k in range(1, order)], False
 
