@@ -55,10 +55,6 @@ DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
 OUT_OF_REACH_MM = 20.0
 SET_DOWN_CLEARANCE_M = 0.01  # a peg set down to be grasped again is carried to its lowest corner this high
 SET_DOWN_OPEN_S = 0.5
-# Before the set-down rises, every tendon closes this much further: a peg turned in the fingers
-# on the rim stayed there as the hand rose and was pulled out of them (traced, learned
-# rectangle 0). Oracle, 12 seeds: 58 -> 60/60 (0.2: rectangle 1 still fell).
-SET_DOWN_SQUEEZE_RAD = 0.4
 SET_DOWN_GAP_M = 0.003  # and then, as the tracker sees it, lowered to this gap before the fingers open
 RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hole by this per action
 # choice: how fast the wrist turns a held peg to the hole's yaw. In 0.5 s for any turn (a pear's
@@ -341,10 +337,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         learned trials): the flange turns it upright, as far as the wrist reaches. The arm misses
         its target by centimetres, so the last stretch down is measured on the tracked peg."""
         axis = cart.T_cmd()[:3, :3] @ T_fp[:3, 2]  # the peg's axis in the world
-        a_lo, a_hi = hand.actuator_range
-        hand.set_actuators(np.clip(np.asarray(hand.commanded(), dtype=float) + SET_DOWN_SQUEEZE_RAD, a_lo, a_hi), 0.5)
-        log.hand_actions += 1
-        clock.sleep(0.3)
         # Out along the peg's own axis: a peg wedged leaning in the hole's mouth stayed there while
         # the hand rose straight up, and sprang out of the fingers (traced, rectangle seed 0).
         out = axis if axis[2] > 0.5 else np.array([0.0, 0.0, 1.0])
