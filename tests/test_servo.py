@@ -352,23 +352,22 @@ def test_spiral_pushes_on_once_a_backed_out_peg_is_straight_in_the_hole(resume) 
 
 @pytest.mark.parametrize("hover_when_tilted", [False, True])
 def test_spiral_does_not_push_a_peg_tilted_on_the_rim_until_its_own_hover_budget_is_spent(hover_when_tilted) -> None:
-    world = FakeWorld()
-    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
     R_tilted = tilt_about(np.array([1.0, 0.0]), np.radians(6.0))
-    world.hand.R_palm_peg = lambda: R_tilted  # the hand cannot straighten it
-    kw = dict(amplitude_rad=0.0, period_s=2, descend_m_s=0.004, max_hover_s=1.0,
-              backout_tilt_rad=np.radians(4.0), hover_when_tilted=hover_when_tilted)
-    spiral_insertion(_ctx(world), 0.001, timeout_s=1.8, **kw)
-    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
-    if hover_when_tilted:
-        assert depth > 0.025  # still hovering over the rim after the 1 s budget for a fine reading
+
+    def depth_after(timeout_s: float) -> float:
         world = FakeWorld()
-        world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]
-        world.hand.R_palm_peg = lambda: R_tilted
-        spiral_insertion(_ctx(world), 0.001, timeout_s=4.0, **kw)
-        assert world.T_world_peg()[2, 3] - world.T_world_hole[2, 3] < 0.025  # its own budget spent too
+        world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+        world.hand.R_palm_peg = lambda: R_tilted  # the hand cannot straighten it
+        spiral_insertion(_ctx(world), 0.001, timeout_s=timeout_s, amplitude_rad=0.0, period_s=2,
+                         descend_m_s=0.004, max_hover_s=1.0, backout_tilt_rad=np.radians(4.0),
+                         hover_when_tilted=hover_when_tilted)
+        return world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+
+    if hover_when_tilted:
+        assert depth_after(1.8) > 0.025  # still hovering over the rim after the 1 s budget for a fine reading
+        assert depth_after(4.0) < 0.025  # its own budget spent too
     else:
-        assert depth < 0.025  # pushed once the hover budget was spent
+        assert depth_after(1.8) < 0.025  # pushed once the hover budget was spent
 
 
 @pytest.mark.parametrize("search_rad", [0.0, np.radians(8.0)])

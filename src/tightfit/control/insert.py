@@ -54,7 +54,7 @@ DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
 # a large angle; fallen pegs beyond the arm missed by 56-250 mm)
 OUT_OF_REACH_MM = 20.0
 SET_DOWN_CLEARANCE_M = 0.01  # a peg set down to be grasped again is carried to its lowest corner this high
-SET_DOWN_OPEN_S = 0.5
+SET_DOWN_OPEN_S = 0.5  # and let go over this long (2 s did not keep oracle rectangle 1 standing)
 SET_DOWN_GAP_M = 0.003  # and then, as the tracker sees it, lowered to this gap before the fingers open
 RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hole by this per action
 # choice: how fast the wrist turns a held peg to the hole's yaw. In 0.5 s for any turn (a pear's

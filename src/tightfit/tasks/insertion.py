@@ -51,7 +51,7 @@ class InsertionConfig:
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
     # A back-out that began tilted stops once the peg reads upright inside the hole, and pushes on
     spiral_resume_when_straight: bool = True
-    spiral_hover_when_tilted: bool = True  # on the rim, tilted past backout_tilt: never push
+    spiral_hover_when_tilted: bool = True  # on the rim, tilted past backout_tilt: hover (own max_hover_s budget)
     # How far the spiral's yaw servo may turn the wrist in all (a peg slipping in the fingers does
     # not follow it). 20 deg: a rectangle twisted 13-16 deg on the rim sat there 100 s at 10 deg
     # (traced, oracle seed 3); oracle 12 seeds, every peg: 57 -> 58/60.
