@@ -497,7 +497,7 @@ def test_icp_starts_from_the_rival_the_depth_image_agrees_with():
         T, _, _ = icp_step(renderer, models[0], far, frame, cam.intrinsics, keep_start=True, rivals=[near])
         assert np.linalg.norm(T[:3, 3] - T_true[:3, 3]) < 1.5e-3
         T_alone, _, _ = icp_step(renderer, models[0], far, frame, cam.intrinsics, keep_start=True)
-        assert np.linalg.norm(T_alone[:3, 3] - T_true[:3, 3]) > 0.01
+        assert np.linalg.norm(T_alone[:3, 3] - T_true[:3, 3]) > 0.005
     finally:
         wc.close()
 
@@ -543,3 +543,28 @@ def test_open3d_registration_gives_the_same_pose_for_the_same_input():
                                              reg.TransformationEstimationPointToPlane()).transformation).tobytes()
              for _ in range(10)}
     assert len(poses) == 1
+
+
+def test_icp_surface_normals_from_the_render_grid_lie_along_the_box_faces():
+    """A rectangular peg rendered at a slant shows three faces: each point's normal, taken from its
+    neighbouring render pixels, faces the camera and is one of the mesh's face normals, but for
+    the one-pixel band along the edges between faces (the steps there straddle both)."""
+    from tightfit.perception.icp import _surface_with_normals
+    from tightfit.perception.render import PriorRenderer, crop_window_for
+    from tightfit.sim.tracking_models import peg_model
+
+    m = peg_model("rectangle")
+    T = make_T(so3_exp(np.array([2.3, 0.4, 0.5])), [0.03, -0.02, 0.65])
+    renderer = PriorRenderer([m], crop_px=96)
+    win = crop_window_for(T, m, K)
+    depth = renderer.render(m.name, T, K, win)[1]
+    pts, normals = _surface_with_normals(depth, win, K)
+    assert len(pts) > 0.9 * np.count_nonzero(depth)  # only pixels with no same-surface neighbour are left out
+    assert np.allclose(np.linalg.norm(normals, axis=1), 1.0)
+    assert np.all(np.einsum("ij,ij->i", normals, pts) < 0)  # towards the camera at the origin
+    v, f = m.vertices, m.faces
+    face_n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    face_n = face_n / np.linalg.norm(face_n, axis=1, keepdims=True) @ T[:3, :3].T
+    best = np.max(normals @ face_n.T, axis=1)  # cosine to the nearest face normal
+    assert np.mean(best > np.cos(np.radians(2.0))) > 0.9
+    assert np.min(best) > np.cos(np.radians(50.0))

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tightfit.perception.models import ObjectModel
-from tightfit.perception.pointcloud import backproject, backproject_crop, open3d, to_o3d, transform
+from tightfit.perception.pointcloud import backproject, open3d, to_o3d, transform
 from tightfit.perception.render import CropWindow, PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import inv, make_T, so3_exp, so3_log
 from tightfit.perception.tracker import Tracker, depth_agreement
@@ -88,7 +88,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
             if view is None:
                 return T_prev, 0.0, 0.0
             win, d_model = view
-    model_pts = backproject_crop(d_model, win, K)
+    model_pts, normals = _surface_with_normals(d_model, win, K)
     half = win.side_px / 2
     obs = backproject(frame.depth_m, K, stride, (win.u - half, win.v - half, win.u + half + 1, win.v + half + 1))
     c = transform(T_prev, m.centre[None])[0]
@@ -98,9 +98,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         obs = _drop_explained_by(obs, others, renderer, m, c, win, K)
     if len(model_pts) < 30 or len(obs) < 30:
         return T_prev, 0.0, 0.0
-    target = to_o3d(model_pts)
-    target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
-    target.orient_normals_towards_camera_location(np.zeros(3))
+    target = to_o3d(model_pts, normals)
     source = to_o3d(obs)
     reg = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPlane(
         o3d.pipelines.registration.TukeyLoss(k=0.005)))
@@ -114,7 +112,6 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         # Point-to-point has no gradient there instead, so it stays put. Keep whichever of the
         # two the depth image agrees with better (a large step can also be a real one).
         candidates.append(_register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint()))
-    normals = np.asarray(target.normals)
     held_axis = _weak_own_axis(T_prev, model_pts, normals, c, m.radius_m, hold_weak_turn) if hold_weak_turn > 0 else None
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
@@ -129,6 +126,49 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         if best is None or agree > best[2] - (start_margin if best[0] is T_prev else 0.0):
             best = (T_new, float(r.fitness), float(agree))
     return best
+
+
+# choice: neighbouring render pixels further apart in depth than this many times their spacing lie
+# on different surfaces (a face seen 79 deg off its normal still counts as one)
+NORMAL_MAX_SLOPE = 5.0
+
+
+def _surface_with_normals(d_model: NDArray, win: CropWindow, K) -> tuple[NDArray, NDArray]:
+    """The rendered surface's points (camera frame) and their normals, facing the camera.
+
+    A render is an organised grid, so the normal is the cross product of the surface's steps to
+    the neighbouring pixels along the row and the column (both sides summed where both lie on the
+    same surface: a central difference; else the one side that does). That is 2-3x faster than
+    Open3D's k-nearest-neighbour fit, a few percent of a learned trial's wall time, and blurs
+    less across the edges between faces. Pixels with no neighbour on their surface along a row
+    or a column are left out."""
+    n = d_model.shape[0]
+    uu, vv = win.sample_grid(n)
+    z = d_model.astype(np.float64)
+    P = np.stack([(uu - K.cx) / K.fx * z, (vv - K.cy) / K.fy * z, z], axis=-1)
+    valid = z > 0
+    max_jump = NORMAL_MAX_SLOPE * (win.side_px / n) * z / K.fx  # that many pixel spacings on the surface
+    tangents, has = [], valid.copy()
+    for axis in (1, 0):
+        a = (slice(None), slice(0, -1)) if axis == 1 else (slice(0, -1), slice(None))
+        b = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
+        step = P[b] - P[a]
+        same = valid[a] & valid[b] & (np.abs(step[..., 2]) < np.minimum(max_jump[a], max_jump[b]))
+        step *= same[..., None]
+        t = np.zeros_like(P)
+        t[a] += step  # each pixel's step to its next neighbour...
+        t[b] += step  # ...and from its previous one
+        reached = np.zeros_like(valid)
+        reached[a] |= same
+        reached[b] |= same
+        tangents.append(t)
+        has &= reached
+    nrm = np.cross(tangents[0], tangents[1])
+    norm = np.linalg.norm(nrm, axis=-1)
+    keep = has & (norm > 0)
+    pts, nrm = P[keep], nrm[keep] / norm[keep][:, None]
+    nrm[np.einsum("ij,ij->i", nrm, pts) > 0] *= -1.0  # towards the camera at the origin
+    return pts, nrm
 
 
 def _render_in_view(renderer: PriorRenderer, m: ObjectModel, T: NDArray, K):

@@ -27,14 +27,6 @@ def backproject(depth_m: NDArray, K: CameraIntrinsics, stride: int = 1,
     return np.column_stack([x, y, z])
 
 
-def backproject_crop(depth_crop: NDArray, window, K: CameraIntrinsics) -> NDArray[np.float64]:
-    """Points of a resampled crop (see render.CropWindow) in the camera frame."""
-    uu, vv = window.sample_grid(depth_crop.shape[0])
-    m = depth_crop > 0
-    z = depth_crop[m].astype(np.float64)
-    return np.column_stack([(uu[m] - K.cx) / K.fx * z, (vv[m] - K.cy) / K.fy * z, z])
-
-
 @functools.cache
 def open3d():
     """Open3D, made deterministic and quiet on first use.
