@@ -14,11 +14,11 @@ from tightfit.control.planning import JointPlanner
 from tightfit.robot.interfaces import Arm
 from tightfit.robot.wam import IKError
 
-# choice: free-space speeds (the servo loops step by millimetres, bounded by their own durations).
-# Oracle, 12 seeds, every peg, with spiral_stall_s 3: 58 -> 59/60 and 3885 -> 3398 s of task time
-# against 0.05 m/s and 0.6 rad/s (the grasp, lift and moves took ~14 s of a 40-60 s trial).
-CARTESIAN_SPEED_M_S = 0.1
-JOINT_SPEED_RAD_S = 1.0
+# choice: free-space speeds. 0.1 m/s and 1.0 rad/s (with spiral_stall_s 3) took the oracle from
+# 58 to 59/60 and 3885 to 3398 s of task time, but the learned rectangle fell from 6/8 to 1/7 on
+# seeds 0-7 (d13a9ba, stopped after 39 learned trials), so they stay as they were.
+CARTESIAN_SPEED_M_S = 0.05
+JOINT_SPEED_RAD_S = 0.6
 IK_RESTARTS = 6
 # The arm misses by centimetres anyway; sub-millimetre IK residuals are irrelevant.
 IK_POSITION_TOL_M = 5e-4

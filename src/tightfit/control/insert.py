@@ -39,7 +39,7 @@ from tightfit.geometry.profiles import Profile
 from tightfit.perception.se3 import so3_exp
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
-from tightfit.robot.wam import IKError
+from tightfit.robot.wam import IKError, rot_z
 from tightfit.tasks.insertion import InsertionConfig
 
 HOLE_BLOCK_MARGIN_M = 0.02
@@ -277,7 +277,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         goal_M = (T_hole @ np.append(target, 1.0))[:3] + [0.0, 0.0, config.approach_above_m]
         # The hand cannot turn the peg about the vertical: the arm matches the hole's yaw (modulo
         # the outline's symmetry), turning about the vertical through M.
-        Rz = _rot_z(-yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
+        Rz = rot_z(-yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))[:3, :3]
         T_cmd = cart.T_cmd()
         goal = _pose(Rz @ T_cmd[:3, :3], goal_M + Rz @ (T_cmd[:3, 3] - p_M))
         _plan_above_hole(cart, goal, T_hole, symmetry)
@@ -453,7 +453,7 @@ def _plan_above_hole(cart: CartesianArm, goal: NDArray[np.float64], T_hole: NDAr
     axis = T_hole[:3, 3]
     first_error = None
     for turn in turns:
-        R = _rot_z(turn)
+        R = rot_z(turn)[:3, :3]
         T = _pose(R @ goal[:3, :3], axis + R @ (goal[:3, 3] - axis))
         for extra in (0.0, 0.015, 0.03):
             try:
@@ -492,11 +492,6 @@ def _tilt_deg(T_world_peg: NDArray[np.float64]) -> float:
     return float(np.degrees(np.arccos(np.clip(T_world_peg[2, 2], -1.0, 1.0))))
 
 
-def _rot_z(a: float) -> NDArray[np.float64]:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def _align_yaw(ctx: ServoContext, symmetry: int, tol_rad: float = np.radians(0.3)) -> None:
     """Turn the flange about the vertical until the tracked peg yaw matches the hole's."""
     for _ in range(4):
@@ -505,7 +500,7 @@ def _align_yaw(ctx: ServoContext, symmetry: int, tol_rad: float = np.radians(0.3
         if abs(e) < tol_rad:
             return
         T = ctx.arm.T_cmd()
-        T[:3, :3] = _rot_z(-e) @ T[:3, :3]
+        T[:3, :3] = rot_z(-e)[:3, :3] @ T[:3, :3]
         ctx.arm.move_to(T, duration_s=max(0.5, abs(e) / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
         ctx.log.arm_steps += 1
 

@@ -16,6 +16,7 @@ from tightfit.control.hand_policy import HandPolicy
 from tightfit.control.tracking import PoseTracker, poses_or_raise
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Clock, Hand
+from tightfit.robot.wam import rot_z
 
 
 class PegDropped(RuntimeError):
@@ -360,8 +361,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             turn_max = max_yaw_turn_rad + yaw_search_rad
             yaw_step = float(np.clip(yaw_turned + yaw_step, -turn_max, turn_max)) - yaw_turned
             yaw_turned += yaw_step
-            c, s_ = np.cos(yaw_step), np.sin(yaw_step)
-            T_cmd[:3, :3] = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ T_cmd[:3, :3]
+            T_cmd[:3, :3] = rot_z(yaw_step)[:3, :3] @ T_cmd[:3, :3]
         ctx.arm.move_to(T_cmd, block=False)
         ctx.hand.set_actuators(a, duration_s=action_s)
         ctx.log.hand_actions += 1

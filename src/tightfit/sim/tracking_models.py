@@ -12,13 +12,9 @@ import numpy as np
 from tightfit.geometry.insertion import fits_any_yaw, rotational_symmetry_order
 from tightfit.geometry.profiles import Profile, get_profile
 from tightfit.perception.models import CheckerTexture, ObjectModel, box_mesh, merge_meshes
+from tightfit.robot.wam import rot_z
 from tightfit.sim.objects import (HOLE_FLOOR_THICKNESS_M, HOLE_RGBA, PEG_COLOURS, PEG_HEIGHT_M,
                                   HoleSpec, PegSpec, prism_mesh, wall_offset_m)
-
-
-def _rot_z(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def profile_symmetries(profile: Profile) -> tuple[list[np.ndarray], bool]:
@@ -26,7 +22,7 @@ def profile_symmetries(profile: Profile) -> tuple[list[np.ndarray], bool]:
     order = rotational_symmetry_order(profile)
     if fits_any_yaw(order):
         return [], True
-    return [_rot_z(2 * np.pi * k / order) for k in range(1, order)], False
+    return [rot_z(2 * np.pi * k / order)[:3, :3] for k in range(1, order)], False
 
 
 def peg_model(profile: Profile | str, height_m: float = PEG_HEIGHT_M, textured: bool = True) -> ObjectModel:
@@ -55,14 +51,14 @@ def hole_model(profile: Profile | str, clearance_m: float | None = None) -> Obje
         centre = (p0 + p1) / 2 + n * t / 2
         ang = np.arctan2(tangent[1], tangent[0])
         parts.append(box_mesh(np.array([half_len, t / 2, hole.depth_m / 2]),
-                              np.array([centre[0], centre[1], hole.depth_m / 2]), _rot_z(ang)))
+                              np.array([centre[0], centre[1], hole.depth_m / 2]), rot_z(ang)[:3, :3]))
     reach = float(np.max(np.linalg.norm(inner, axis=1))) + 2 * t
     parts.append(box_mesh(np.array([reach, reach, HOLE_FLOOR_THICKNESS_M / 2]),
                           np.array([0.0, 0.0, -HOLE_FLOOR_THICKNESS_M / 2])))
     verts, faces = merge_meshes(parts)
     syms, circ = profile_symmetries(prof)
     # The square floor limits the block's symmetry to what the square shares with the outline.
-    square = [_rot_z(np.pi / 2 * k) for k in (1, 2, 3)]
+    square = [rot_z(np.pi / 2 * k)[:3, :3] for k in (1, 2, 3)]
     if circ:
         syms = square
     else:

@@ -56,9 +56,9 @@ class InsertionConfig:
     # not follow it). 20 deg: a rectangle twisted 13-16 deg on the rim sat there 100 s at 10 deg
     # (traced, oracle seed 3); oracle 12 seeds, every peg: 57 -> 58/60.
     spiral_max_yaw_turn_rad: float = np.radians(20.0)
-    # An entered peg that goes no deeper for this long backs out (6 s: oracle triangle 0 sat 9.5 s
-    # jammed 7.6 mm in at 2 deg; 3 s, oracle 12 seeds, every peg: 58 -> 59/60, 3885 -> 3727 s in all)
-    spiral_stall_s: float = 3.0
+    # An entered peg that goes no deeper for this long backs out (3 s: oracle 12 seeds, every peg,
+    # 58 -> 59/60 and 3885 -> 3727 s in all, but see CARTESIAN_SPEED_M_S for the learned tracker)
+    spiral_stall_s: float = 6.0
     spiral_centring_gain: float = 0.2  # fraction of the tracked xy error the arm removes per action (0.5: oscillates)
     spiral_upright_gain_per_s: float = 1.0  # hand rate per rad of tracked tilt while spiralling
     spiral_max_drag_m: float = float("inf")  # the hand's offset from the tracked peg may drift this far while centring
