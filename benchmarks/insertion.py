@@ -1,6 +1,6 @@
 """Insertion benchmark in the paper's Table I format: 12 seeds x 5 pegs per tracker.
 
-Run: `.venv/bin/python benchmarks/insertion.py [--trackers oracle,learned] [--seeds 12]`.
+Run: `.venv/bin/python benchmarks/insertion.py [--trackers oracle,learned] [--seeds 12] [--first-seed 0]`.
 Trials run in 2 worker processes; every finished trial is appended to
 benchmarks/results/insertion_trials.jsonl at once, and a rerun skips what is there (resumable,
 and one crashed trial never loses the others). Writes benchmarks/results/insertion.json.
@@ -31,7 +31,6 @@ PAPER = {  # Table I of the paper (FACTS.md)
     "triangle": {"success": 8, "planning_s_mean": 3.7, "total_s_mean": 90.9, "hand_actions_mean": 27.4},
     "rectangle": {"success": 9, "planning_s_mean": 6.2, "total_s_mean": 106.4, "hand_actions_mean": 40.9},
 }
-TRIALS_FILE = RESULTS / "insertion_trials.jsonl"
 
 
 def _hexagon():
@@ -89,38 +88,45 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trackers", default="oracle,learned", help="first one also runs the hexagon and 0.1 mm rows")
     ap.add_argument("--seeds", type=int, default=12)
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="seeds first-seed ... first-seed + seeds - 1; other than 0, the trials and the summary go to "
+                         "insertion_seedsA-B_trials.jsonl / insertion_seedsA-B.json (fresh seeds, to check a change "
+                         "against seeds it was not tuned on)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--plot", action="store_true", help="only redraw insertion.png from insertion.json")
     ap.add_argument("--summarise", action="store_true",
                     help="only summarise the trials already in insertion_trials.jsonl (a run cut short)")
     args = ap.parse_args()
     trackers = args.trackers.split(",")
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    name = "insertion" if args.first_seed == 0 else f"insertion_seeds{seeds[0]}-{seeds[-1]}"
+    trials_file = RESULTS / f"{name}_trials.jsonl"
     if args.plot:
-        result = json.loads((RESULTS / "insertion.json").read_text())
-        print(f"wrote {plot_table(result, [t for t in trackers if t in result], RESULTS / 'insertion.png')}")
+        result = json.loads((RESULTS / f"{name}.json").read_text())
+        print(f"wrote {plot_table(result, [t for t in trackers if t in result], RESULTS / f'{name}.png')}")
         return
     # Seed by seed across the pegs, so that a run cut short still covers every peg.
     jobs = []
     for k, t in enumerate(trackers):
         jobs += [{"tracker": t, "task": task, "seed": s, "clearance_m": 0.25e-3}
-                 for s in range(args.seeds) for task in TASKS]
+                 for s in seeds for task in TASKS]
         if k == 0:
-            jobs += [{"tracker": t, "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in range(args.seeds)]
-            jobs += [{"tracker": t, "task": "large_circle", "seed": s, "clearance_m": 0.1e-3} for s in range(args.seeds)]
+            jobs += [{"tracker": t, "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in seeds]
+            jobs += [{"tracker": t, "task": "large_circle", "seed": s, "clearance_m": 0.1e-3} for s in seeds]
     done = {}
-    if TRIALS_FILE.exists():
-        for line in TRIALS_FILE.read_text().splitlines():
+    if trials_file.exists():
+        for line in trials_file.read_text().splitlines():
             if line.strip():
                 r = json.loads(line)
                 done[_key(r)] = r
     todo = [] if args.summarise else [j for j in jobs if _key(j) not in done]
     print(f"{len(jobs)} trials, {len(done)} already done, {len(todo)} to run", flush=True)
     t0 = time.perf_counter()
-    TRIALS_FILE.parent.mkdir(parents=True, exist_ok=True)
+    trials_file.parent.mkdir(parents=True, exist_ok=True)
     elapsed = {}  # wall clock per tracker, for the trials of it that this run did
     # One trial per worker process (maxtasksperchild=1): OMPL's random generator is process-wide,
     # so a long-lived worker would plan differently from `tightfit run` with the same seed.
-    with mp.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool, TRIALS_FILE.open("a") as f:
+    with mp.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool, trials_file.open("a") as f:
         k = 0
         for t in trackers:
             batch, t_start = [j for j in todo if j["tracker"] == t], time.perf_counter()
@@ -135,7 +141,7 @@ def main() -> None:
             if batch:
                 elapsed[t] = {"trials": len(batch), "wall_s": round(time.perf_counter() - t_start, 1)}
     rows = [done[_key(j)] for j in jobs if _key(j) in done]
-    result = {"trials_per_object": args.seeds, "paper": PAPER,
+    result = {"trials_per_object": args.seeds, "first_seed": args.first_seed, "paper": PAPER,
               "complete": len(rows) == len(jobs), "trials_done": len(rows), "trials_planned": len(jobs),
               "wall_s_this_run": round(time.perf_counter() - t0, 1),
               "wall_s_sum_of_trials": round(sum(r["wall_s"] for r in rows), 1),
@@ -153,7 +159,7 @@ def main() -> None:
     tight = [r for r in rows if r["clearance_m"] == 0.1e-3]
     result["clearance_0_1mm"] = {"object": "large_circle", "tracker": trackers[0],
                                  "success": sum(r["success"] for r in tight), "trials": len(tight)}
-    path = write_result("insertion", result)
+    path = write_result(name, result)
     print(f"wrote {path}")
     print(f"wrote {plot_table(result, trackers, path.with_suffix('.png'))}")
 
