@@ -3,7 +3,8 @@
 Run: `.venv/bin/python benchmarks/insertion.py [--trackers oracle,learned] [--seeds 12] [--first-seed 0]`.
 Trials run in 2 worker processes; every finished trial is appended to
 benchmarks/results/insertion_trials.jsonl at once, and a rerun skips what is there (resumable,
-and one crashed trial never loses the others). Writes benchmarks/results/insertion.json.
+and one crashed trial never loses the others). Writes benchmarks/results/insertion.json
+(with --first-seed other than 0: insertion_seedsA-B.json and insertion_seedsA-B_trials.jsonl).
 Targets (issue 5): >= 11/12 per peg, median total <= 60 s simulated, planning <= 0.5 s a trial,
 all 60 trials in <= 60 min wall on 2 cores.
 """
@@ -93,9 +94,9 @@ def main() -> None:
                          "insertion_seedsA-B_trials.jsonl / insertion_seedsA-B.json (fresh seeds, to check a change "
                          "against seeds it was not tuned on)")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--plot", action="store_true", help="only redraw insertion.png from insertion.json")
+    ap.add_argument("--plot", action="store_true", help="only redraw the summary's .png from its .json")
     ap.add_argument("--summarise", action="store_true",
-                    help="only summarise the trials already in insertion_trials.jsonl (a run cut short)")
+                    help="only summarise the trials already in the trials file (a run cut short)")
     args = ap.parse_args()
     trackers = args.trackers.split(",")
     seeds = range(args.first_seed, args.first_seed + args.seeds)

@@ -149,9 +149,7 @@ def _surface_with_normals(d_model: NDArray, win: CropWindow, K) -> tuple[NDArray
     valid = z > 0
     max_jump = NORMAL_MAX_SLOPE * (win.side_px / n) * z / K.fx  # that many pixel spacings on the surface
     tangents, has = [], valid.copy()
-    for axis in (1, 0):
-        a = (slice(None), slice(0, -1)) if axis == 1 else (slice(0, -1), slice(None))
-        b = (slice(None), slice(1, None)) if axis == 1 else (slice(1, None), slice(None))
+    for a, b in ((np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1, :], np.s_[1:, :])):  # along rows, then columns
         step = P[b] - P[a]
         same = valid[a] & valid[b] & (np.abs(step[..., 2]) < np.minimum(max_jump[a], max_jump[b]))
         step *= same[..., None]
