@@ -31,6 +31,27 @@ def test_metrics_of_a_perfect_recording():
     assert m["adds_auc"] > 99.5
 
 
+def test_adds_ignores_a_round_pegs_unseen_turn_but_not_a_pears():
+    """ADD-S is blind to a turn that maps the shape onto itself (a circle about its axis), not to
+    one that shows (the pear's): the closest-point distance is to the true surface, not to the
+    few hundred points ADD averages over."""
+    from tightfit.experiments.tracker_eval import Recording, _auc, sequence_metrics
+    from tightfit.robot.wam import rot_z
+    from tightfit.sim.tracking_models import workcell_models
+
+    for name, round_ in (("large_circle", True), ("pear", False)):
+        peg, _ = workcell_models(name)
+        T = np.eye(4)
+        T_turned = rot_z(np.radians(30.0))
+        rec = Recording(times_s=[0.0], truth={name: [T]}, est={"x": {name: [T_turned]}}, lost={"x": {name: [False]}})
+        m = sequence_metrics(rec, "x", peg)
+        assert m["add_auc"] < 95.0  # ADD sees the points move either way
+        if round_:
+            assert m["adds_auc"] > _auc(np.full(1, 0.0004))  # under 0.4 mm from the true surface
+        else:
+            assert m["adds_auc"] < _auc(np.full(1, 0.0015))  # the pear's turn shows: over 1.5 mm
+
+
 def test_training_models_exclude_the_unseen_hexagon():
     from tightfit.sim.tracking_models import hexagon_profile, training_models
 

@@ -178,8 +178,17 @@ def _auc(dist_m: np.ndarray, max_m: float = 0.1) -> float:
     return float(np.trapezoid(acc, thr) / max_m * 100.0)
 
 
-def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points: int = 500) -> dict:
-    pts, _ = model.sample_surface(n_points, np.random.default_rng(0))
+def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points: int = 500,
+                     n_surface: int = 100_000) -> dict:
+    """Errors of one tracker on one object over a recording.
+
+    ADD and ADD-S average over n_points surface samples at the estimate. ADD-S takes each one's
+    distance to the closest point of the true surface, represented by n_surface samples (about
+    0.5 mm apart on a peg): against the same 500 samples, a round peg's turn about its own axis,
+    which no view can see, cost a mean of ~2 mm (half their ~4 mm spacing)."""
+    rng = np.random.default_rng(0)
+    pts, _ = model.sample_surface(n_points, rng)
+    surface = cKDTree(model.sample_surface(n_surface, rng)[0])
     truth = rec.truth[model.name]
     est = rec.est[tracker][model.name]
     te, re, ye, add, adds = [], [], [], [], []
@@ -191,7 +200,8 @@ def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points:
         pe = pts @ Te[:3, :3].T + Te[:3, 3]
         pt = pts @ Tt[:3, :3].T + Tt[:3, 3]
         add.append(np.linalg.norm(pe - pt, axis=1).mean())
-        adds.append(cKDTree(pe).query(pt)[0].mean())
+        # the estimate's points in the true object frame, against the true surface
+        adds.append(surface.query((pe - Tt[:3, 3]) @ Tt[:3, :3])[0].mean())
     te, re = np.array(te) * 1e3, np.array(re)
     lost = np.array(rec.lost[tracker][model.name])
     return {"trans_mean_mm": round(float(te.mean()), 3), "trans_p95_mm": round(float(np.percentile(te, 95)), 3),
@@ -199,5 +209,5 @@ def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points:
             # the turn about the object's own axis alone (None for a body of revolution)
             "yaw_mean_deg": None if model.axis_symmetric else round(float(np.mean(ye)), 3),
             "yaw_p95_deg": None if model.axis_symmetric else round(float(np.percentile(ye, 95)), 3),
-            "add_auc": round(_auc(np.array(add)), 2), "adds_auc": round(_auc(np.array(adds)), 2),
+            "add_auc": round(_auc(np.array(add)), 3), "adds_auc": round(_auc(np.array(adds)), 3),
             "lost": int(lost.any()), "lost_frames": int(lost.sum()), "frames": int(len(te))}
