@@ -26,7 +26,7 @@ import tightfit  # noqa: E402,F401
 from _common import write_result  # noqa: E402
 from tightfit.experiments.tracker_eval import run_sequence, sequence_metrics  # noqa: E402
 from tightfit.perception.icp import ICPTracker  # noqa: E402
-from tightfit.perception.learned import DEFAULT_WEIGHTS, LearnedTracker  # noqa: E402
+from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS, LearnedTracker  # noqa: E402
 from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcell_models  # noqa: E402
 
 SEED_BASE = 9000  # held-out seeds: object placement and camera noise never used in training
@@ -41,10 +41,18 @@ def main() -> None:
     ap.add_argument("--in-hand-duration", type=float, default=25.0,
                     help="seconds of the in-hand sequence (its turns end at about 23 s)")
     ap.add_argument("--iterations", type=int, default=2, help="network steps of the network-only variant")
+    ap.add_argument("--depth-weights", type=pathlib.Path, default=DEPTH_WEIGHTS,
+                    help="the depth-only network, run beside the default as learned_depth (with the polish, its "
+                         "rotation applied) and learned_depth_network_only, where the file exists")
     args = ap.parse_args()
     trackers = {"learned": LearnedTracker, "learned_network_only": LearnedTracker, "icp": ICPTracker}
     kwargs = {"learned": {}, "learned_network_only": {"iterations": args.iterations, "icp_polish": False},
               "icp": {}}
+    if args.depth_weights.exists():
+        trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
+        kwargs.update(learned_depth={"weights": args.depth_weights, "network_rotation": True},
+                      learned_depth_network_only={"weights": args.depth_weights, "iterations": args.iterations,
+                                                  "icp_polish": False})
     result = {"sequences": {}, "in_hand": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
     seconds = {t: 0.0 for t in trackers}
     frames = {t: 0 for t in trackers}
@@ -106,12 +114,17 @@ def main() -> None:
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
                                 "8 mm / 6 deg since the previous frame)",
                      "learned_network_only": f"the network alone, {args.iterations} refinement steps",
+                     "learned_depth": "as learned, with the depth-only network (--depth-weights) and its rotation applied "
+                                      "before the polish",
+                     "learned_depth_network_only": f"the depth-only network alone, {args.iterations} refinement steps",
                      "icp": "depth-only point-to-plane ICP baseline (point-to-point fallback when it diverges)"},
         "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); the scripted hand is not "
                   "an arm, so the carried peg gets no carrier prior (the trials give it the hand's motion); "
                   "poorly constrained ICP directions stay at the prediction; each object's ICP leaves out "
                   "the points the other object's model explains",
         "weights_manifest": json.loads(manifest.read_text()) if manifest.exists() else None,
+        "depth_weights_manifest": (json.loads(args.depth_weights.with_name("manifest.json").read_text())
+                                   if args.depth_weights.with_name("manifest.json").exists() else None),
     }
     result["wall_seconds"] = round(time.time() - t_all, 1)
     path = write_result("tracker", result)

@@ -400,6 +400,38 @@ def test_network_shapes_and_bounds():
     assert t.abs().max() < 1 and r.abs().max() < 1
 
 
+def test_depth_only_network_ignores_colour_and_survives_export(tmp_path):
+    import json
+
+    import torch
+
+    from tightfit.perception.network import TrackNet
+    from tightfit.perception.train import TrainConfig, export, load_network
+
+    with pytest.raises(ValueError, match="inputs"):
+        TrackNet(inputs="rgb")
+    with pytest.raises(ValueError, match="depth_scale_m"):
+        TrackNet(depth_scale_m=0.0)
+    net = TrackNet(inputs="depth", depth_scale_m=0.01).eval()
+    x = torch.randn(2, 4, 64, 64)
+    y = x.clone()
+    y[:, :3] = torch.rand(2, 3, 64, 64)  # other colours, same depth
+    z = x.clone()
+    z[:, 3] += 0.01  # 0.5 mm deeper: 0.05 units of the 10 mm scale
+    with torch.inference_mode():
+        a, b, c = net(x, x), net(y, y), net(x, z)
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+    assert not torch.equal(a[0], c[0])
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "objects.json").write_text(json.dumps({"objects": [], "seed": 0, "config": {}}))
+    path = export(net, TrainConfig(data_dir=str(tmp_path / "data"), inputs="depth", depth_scale_m=0.01), {},
+                  tmp_path / "w")
+    back = load_network(path)
+    assert back.inputs == "depth" and back.depth_scale_m == 0.01
+    with torch.inference_mode():
+        assert torch.allclose(back(x, z)[0], c[0], atol=2e-3)  # float16 on disk
+
+
 @pytest.mark.parametrize("seed", [0, 2])
 def test_icp_leaves_out_points_of_the_other_tracked_object(seed):
     """A seated peg is surrounded by its hole's top face: fitting those points pulled the

@@ -123,13 +123,30 @@ def tracker_generate(
     shard_size: int = typer.Option(500),
     worker: int = typer.Option(0, help="this process's index (run several for several cores)"),
     workers: int = typer.Option(1, help="number of worker processes sharing the shards"),
+    sigma_trans_mm: Optional[str] = typer.Option(
+        None, help="the prior's translation offsets: comma-separated std devs (mm), one drawn per pair "
+                   "with the rotation std of the same place [default: 1,3,6,10]"),
+    sigma_rot_deg: Optional[str] = typer.Option(None, help="rotation std devs (deg) [default: 1,3,5,8]"),
+    max_trans_mm: Optional[float] = typer.Option(None, help="translation offsets clipped to this [default: 20]"),
 ) -> None:
     """Render synthetic training pairs (never from the workcell) into data shards."""
-    from tightfit.perception.synthetic import generate
+    import dataclasses
+
+    from tightfit.perception.synthetic import SyntheticConfig, generate
     from tightfit.sim.tracking_models import training_models
 
+    cfg = SyntheticConfig()
+    if sigma_trans_mm is not None:
+        cfg = dataclasses.replace(cfg, sigma_trans_m=tuple(float(v) * 1e-3 for v in sigma_trans_mm.split(",")))
+    if sigma_rot_deg is not None:
+        cfg = dataclasses.replace(cfg, sigma_rot_deg=tuple(float(v) for v in sigma_rot_deg.split(",")))
+    if max_trans_mm is not None:
+        cfg = dataclasses.replace(cfg, max_trans_m=max_trans_mm * 1e-3)
+    if len(cfg.sigma_trans_m) != len(cfg.sigma_rot_deg):
+        raise typer.BadParameter(f"--sigma-trans-mm has {len(cfg.sigma_trans_m)} values and --sigma-rot-deg "
+                                 f"{len(cfg.sigma_rot_deg)}: they pair up, so give as many of each")
     paths = generate(training_models(), out, samples, seed=seed, shard_size=shard_size,
-                     worker=worker, n_workers=workers)
+                     worker=worker, n_workers=workers, config=cfg)
     typer.echo(f"{len(paths)} shards for worker {worker} in {out}")
 
 
@@ -143,12 +160,20 @@ def tracker_train(
     seed: int = typer.Option(0),
     threads: int = typer.Option(2, help="torch threads (1 leaves a core of a 2-core machine free)"),
     export: Optional[pathlib.Path] = typer.Option(None, help="also write weights + manifest here"),
+    inputs: str = typer.Option("rgbd", help="rgbd (4 channels a crop) or depth (depth alone)"),
+    depth_scale_mm: float = typer.Option(50.0, help="the network's unit of relative depth (mm)"),
+    depth_noise_mm: float = typer.Option(2.0, help="augmentation: depth noise std drawn from [0, this] (mm)"),
+    depth_noise_ramp: float = typer.Option(0.0, help="the noise bound grows from 1/5 to all of it over this "
+                                                     "fraction of the budget"),
 ) -> None:
     """Train the two-stream network on the shards; resumes from out/checkpoint.pt."""
     from tightfit.perception.train import TrainConfig, train
 
     summary = train(TrainConfig(data_dir=str(data), out_dir=str(out), max_minutes=minutes, max_steps=steps,
-                                batch_size=batch, seed=seed, threads=threads), export_dir=export)
+                                batch_size=batch, seed=seed, threads=threads, inputs=inputs,
+                                depth_scale_m=depth_scale_mm * 1e-3, depth_noise_m=depth_noise_mm * 1e-3,
+                                depth_noise_ramp=depth_noise_ramp),
+                    export_dir=export)
     typer.echo(json.dumps(summary, indent=2))
 
 

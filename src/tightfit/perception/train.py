@@ -17,7 +17,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, TrackNet, count_parameters, to_input
+from tightfit.perception.network import DEPTH_SCALE_M, MAX_ROT_RAD, MAX_TRANS_M, TrackNet, count_parameters, to_input
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,13 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     width: int = 16
+    inputs: str = "rgbd"  # or "depth" (network.INPUTS)
+    depth_scale_m: float = 0.05  # the network's relative-depth unit (network.TrackNet)
+    depth_noise_m: float = 0.002  # augmentation: Gaussian depth noise std drawn from [0, this]
+    # The noise bound grows from a fifth of depth_noise_m to all of it over this fraction of the
+    # budget (0: from the start). Depth-only, 10 mm scale, 40k pairs: with noise up to 0.4 mm the
+    # held-out rotation error began to fall after ~2000 steps; with up to 2 mm, not in 3400.
+    depth_noise_ramp: float = 0.0
     val_shards: int = 1  # the last shard(s) are held out
     log_every: int = 25
     checkpoint_every: int = 100
@@ -66,7 +73,7 @@ def _load(paths: list[pathlib.Path]) -> dict[str, np.ndarray]:
     return out
 
 
-def augment_observed(x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+def augment_observed(x: torch.Tensor, g: torch.Generator, depth_noise_m: float = 0.002) -> torch.Tensor:
     """HSV-like colour shift, Gaussian noise and blur on RGB; noise, holes, edge dropout on depth."""
     b = x.shape[0]
     rgb, d = x[:, :3] + 0.5, x[:, 3:4]
@@ -85,24 +92,24 @@ def augment_observed(x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
         k = (k[:, None] * k[None, :]) / 16.0
         w = k.expand(3, 1, 3, 3).contiguous()
         rgb[blur] = F.conv2d(rgb[blur], w, padding=1, groups=3)
-    # Depth: Gaussian noise (about 0.5-2 mm), missing pixels, dropout at depth edges.
+    # Depth: Gaussian noise (std up to depth_noise_m), missing pixels, dropout at depth edges.
     valid = d != 0
-    d = d + torch.randn(d.shape, generator=g) * u(0.0, 0.002, 1, 1, 1) / 0.05
+    d = d + torch.randn(d.shape, generator=g) * u(0.0, depth_noise_m, 1, 1, 1) / DEPTH_SCALE_M
     gx = torch.zeros_like(d)
     gx[..., :, 1:] = (d[..., :, 1:] - d[..., :, :-1]).abs()
     gx[..., 1:, :] = torch.maximum(gx[..., 1:, :], (d[..., 1:, :] - d[..., :-1, :]).abs())
-    edge = gx > (0.01 / 0.05)
+    edge = gx > (0.01 / DEPTH_SCALE_M)
     drop = (torch.rand(d.shape, generator=g) < u(0.0, 0.1, 1, 1, 1)) | \
            (edge & (torch.rand(d.shape, generator=g) < 0.6))
     d = torch.where(valid & ~drop, d, torch.zeros_like(d))
     return torch.cat([rgb.clamp(0, 1) - 0.5, d], dim=1)
 
 
-def _batch(data: dict, idx: np.ndarray, g: torch.Generator | None):
+def _batch(data: dict, idx: np.ndarray, g: torch.Generator | None, depth_noise_m: float = 0.002):
     prior = to_input(data["prior_rgb"][idx], data["prior_depth"][idx])
     obs = to_input(data["obs_rgb"][idx], data["obs_depth"][idx])
     if g is not None:
-        obs = augment_observed(obs, g)
+        obs = augment_observed(obs, g, depth_noise_m)
     t = torch.as_tensor(data["dt"][idx]) / MAX_TRANS_M
     r = torch.as_tensor(data["dw"][idx]) / MAX_ROT_RAD
     return prior, obs, t.clamp(-0.99, 0.99), r.clamp(-0.99, 0.99)
@@ -136,7 +143,7 @@ def train(cfg: TrainConfig, export_dir: str | pathlib.Path | None = None, progre
         raise ValueError(f"need more than {cfg.val_shards} shards, found {len(paths)}")
     train_data, val_data = _load(paths[:-cfg.val_shards]), _load(paths[-cfg.val_shards:])
     n_train = len(train_data["dt"])
-    net = TrackNet(width=cfg.width)
+    net = TrackNet(width=cfg.width, inputs=cfg.inputs, depth_scale_m=cfg.depth_scale_m)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     step, elapsed = 0, 0.0
     ckpt = out / "checkpoint.pt"
@@ -164,7 +171,8 @@ def train(cfg: TrainConfig, export_dir: str | pathlib.Path | None = None, progre
         for pg in opt.param_groups:
             pg["lr"] = cfg.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
         idx = rng.integers(0, n_train, cfg.batch_size)
-        prior, obs, t, r = _batch(train_data, idx, g)
+        ramp = 1.0 if cfg.depth_noise_ramp <= 0 else min(1.0, 0.2 + 0.8 * frac / cfg.depth_noise_ramp)
+        prior, obs, t, r = _batch(train_data, idx, g, cfg.depth_noise_m * ramp)
         pt, pr = net(prior, obs)
         loss = F.smooth_l1_loss(pt, t, beta=0.05) + F.smooth_l1_loss(pr, r, beta=0.05)
         opt.zero_grad()
@@ -173,12 +181,12 @@ def train(cfg: TrainConfig, export_dir: str | pathlib.Path | None = None, progre
         step += 1
         bar.update(1)
         if step % cfg.log_every == 0:
-            rec = {"step": step, "loss": float(loss), "elapsed_s": time.time() - t_start}
+            rec = {"step": step, "loss": loss.item(), "elapsed_s": time.time() - t_start}
             if step % (4 * cfg.log_every) == 0:
                 rec.update(_val_errors(net, val_data))
             log.write(json.dumps(rec) + "\n")
             log.flush()
-            bar.set_postfix(loss=f"{float(loss):.4f}")
+            bar.set_postfix(loss=f"{rec['loss']:.4f}")
         if step % cfg.checkpoint_every == 0:
             save()
     save()
@@ -202,7 +210,8 @@ def export(net: TrackNet, cfg: TrainConfig, summary: dict, export_dir: str | pat
     path = d / "tracknet.pt"
     # float16 on disk halves the file (about 3 MB); loading converts back to float32.
     half = {k: (v.half() if v.is_floating_point() else v) for k, v in net.state_dict().items()}
-    torch.save({"net": half, "width": net.width, "crop_px": net.crop_px, "dtype": "float16"}, path)
+    torch.save({"net": half, "width": net.width, "crop_px": net.crop_px, "inputs": net.inputs,
+                "depth_scale_m": net.depth_scale_m, "dtype": "float16"}, path)
     objects = json.loads((pathlib.Path(cfg.data_dir) / "objects.json").read_text())
     manifest = {"weights": path.name, "train_config": asdict(cfg), "training": summary,
                 "data": {"dir": cfg.data_dir, "objects": objects["objects"], "generator_seed": objects["seed"],
@@ -215,7 +224,8 @@ def export(net: TrackNet, cfg: TrainConfig, summary: dict, export_dir: str | pat
 
 def load_network(path: str | pathlib.Path) -> TrackNet:
     state = torch.load(path, weights_only=False, map_location="cpu")
-    net = TrackNet(width=state["width"], crop_px=state["crop_px"])
+    net = TrackNet(width=state["width"], crop_px=state["crop_px"], inputs=state.get("inputs", "rgbd"),
+                   depth_scale_m=state.get("depth_scale_m", DEPTH_SCALE_M))
     net.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state["net"].items()})
     return net.eval()
 
