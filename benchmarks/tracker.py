@@ -42,15 +42,16 @@ def main() -> None:
                     help="seconds of the in-hand sequence (its turns end at about 23 s)")
     ap.add_argument("--iterations", type=int, default=2, help="network steps of the network-only variant")
     ap.add_argument("--depth-weights", type=pathlib.Path, default=DEPTH_WEIGHTS,
-                    help="the depth-only network, run beside the default as learned_depth (with the polish, its "
-                         "rotation applied) and learned_depth_network_only, where the file exists")
+                    help="the depth-only network, run beside the default as learned_depth (the default's "
+                         "translation step, then its rotation, then the polish) and learned_depth_network_only, "
+                         "where the file exists")
     args = ap.parse_args()
     trackers = {"learned": LearnedTracker, "learned_network_only": LearnedTracker, "icp": ICPTracker}
     kwargs = {"learned": {}, "learned_network_only": {"iterations": args.iterations, "icp_polish": False},
               "icp": {}}
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
-        kwargs.update(learned_depth={"weights": args.depth_weights, "network_rotation": True},
+        kwargs.update(learned_depth={"rotation_weights": args.depth_weights},
                       learned_depth_network_only={"weights": args.depth_weights, "iterations": args.iterations,
                                                   "icp_polish": False})
     result = {"sequences": {}, "in_hand": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
@@ -114,8 +115,8 @@ def main() -> None:
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
                                 "8 mm / 6 deg since the previous frame)",
                      "learned_network_only": f"the network alone, {args.iterations} refinement steps",
-                     "learned_depth": "as learned, with the depth-only network (--depth-weights) and its rotation applied "
-                                      "before the polish",
+                     "learned_depth": "as learned, with a rotation step of the depth-only network (--depth-weights, "
+                                      "re-rendered at the pose after the translation step) before the polish",
                      "learned_depth_network_only": f"the depth-only network alone, {args.iterations} refinement steps",
                      "icp": "depth-only point-to-plane ICP baseline (point-to-point fallback when it diverges)"},
         "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); the scripted hand is not "

@@ -5,9 +5,11 @@ import numpy as np
 import pytest
 
 import tightfit  # noqa: F401
-from tightfit.perception.learned import DEFAULT_WEIGHTS
+from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS
 
 needs_weights = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no trained weights in weights/tracker")
+needs_depth_weights = pytest.mark.skipif(not (DEFAULT_WEIGHTS.exists() and DEPTH_WEIGHTS.exists()),
+                                         reason="no trained weights in weights/tracker_depth")
 
 
 def test_auc_limits():
@@ -60,7 +62,7 @@ def test_training_models_exclude_the_unseen_hexagon():
     assert len(hexagon_profile().vertices) == 6
 
 
-def _hold_static(network_only: bool):
+def _hold_static(network_only: bool, **tracker_kwargs):
     """Errors (m, rad) per object after 0.5 s on a static peg and hole, started 4 mm / 4 deg off."""
     from tightfit.perception.learned import LearnedTracker
     from tightfit.perception.se3 import make_T, pose_error, so3_exp
@@ -73,7 +75,7 @@ def _hold_static(network_only: bool):
         gt = wc.ground_truth()
         off = make_T(so3_exp(np.radians([3.0, -2.0, 2.0])), [0.003, -0.002, 0.0])
         kw = {"icp_polish": False, "iterations": 2} if network_only else {}
-        tr = LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], **kw)
+        tr = LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], **kw, **tracker_kwargs)
         tr.initialize({"large_circle": gt.T_world_peg() @ off, "large_circle_hole": gt.T_world_hole() @ off})
         tr.spin(0.5)
         poses = tr.get_poses()
@@ -99,6 +101,31 @@ def test_learned_tracker_pulls_a_static_peg_and_hole_in():
 def test_network_alone_holds_a_static_peg_and_hole():
     for name, (t, r) in _hold_static(network_only=True).items():
         assert t < 0.003 and np.degrees(r) < 3.0, (name, t, np.degrees(r))
+
+
+@needs_depth_weights
+def test_depth_network_alone_turns_a_static_peg_and_hole_back():
+    """The depth-only network alone (no ICP) takes out most of a 4 deg turn, which the RGB-D one
+    does not (the xfail above)."""
+    for name, (t, r) in _hold_static(network_only=True, weights=DEPTH_WEIGHTS).items():
+        assert t < 0.003 and np.degrees(r) < 3.0, (name, t, np.degrees(r))
+
+
+@needs_depth_weights
+def test_learned_tracker_with_the_rotation_step_pulls_a_static_peg_and_hole_in():
+    for name, (t, r) in _hold_static(network_only=False, rotation_weights=DEPTH_WEIGHTS).items():
+        assert t < 1.5e-3 and np.degrees(r) < 1.5, (name, t, np.degrees(r))
+
+
+def test_learned_tracker_names_missing_rotation_weights(tmp_path):
+    from tightfit.perception.learned import LearnedTracker
+    from tightfit.perception.models import PerceptionError
+    from tightfit.sim.tracking_models import workcell_models
+
+    if not DEFAULT_WEIGHTS.exists():
+        pytest.skip("no trained weights in weights/tracker")
+    with pytest.raises(PerceptionError, match="rotation network"):
+        LearnedTracker(None, None, list(workcell_models("pear")), rotation_weights=tmp_path / "none.pt")
 
 
 @needs_weights

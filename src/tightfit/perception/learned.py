@@ -51,15 +51,18 @@ class LearnedTracker(Tracker):
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
                  icp_polish: bool = True, network_rotation: bool | None = None,
-                 static: tuple[str, ...] = ()) -> None:
+                 static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
         coarse to insert. network_rotation (default: only without the polish) applies the
         network's rotation too: the shipped weights have not learned it (its output correlates
         0.02-0.05 with the true rotation), so with the polish it would only add noise for ICP to
-        undo every frame."""
+        undo every frame. rotation_weights (e.g. DEPTH_WEIGHTS): after those steps a second
+        network, re-rendered at the new pose, gives the rotation (its translation is not used)."""
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation
+        if rotation_weights is not None and not pathlib.Path(rotation_weights).exists():
+            raise PerceptionError(f"no rotation network weights at {rotation_weights}: see weights/tracker_depth")
         super().__init__(camera, clock, models, static)
         from tightfit.perception.train import load_network
 
@@ -70,6 +73,7 @@ class LearnedTracker(Tracker):
         # busy 2-core machine spin against other work and took ~400 ms (measured).
         torch.set_num_threads(threads)
         self.net = load_network(path)
+        self.rotation_net = None if rotation_weights is None else load_network(rotation_weights)
         self.iterations = iterations
         self.icp_polish = icp_polish
         self.network_rotation = network_rotation
@@ -96,15 +100,18 @@ class LearnedTracker(Tracker):
         if not items:
             return out
         obs = to_input(np.stack([it[4] for it in items]), np.stack([_rel(it[5], it[3]) for it in items]))
-        for _ in range(self.iterations):
+        steps = [(self.net, 1.0, float(self.network_rotation))] * self.iterations
+        if self.rotation_net is not None:
+            steps.append((self.rotation_net, 0.0, 1.0))
+        for net, use_t, use_r in steps:
             rgbs, deps = [], []
             for it in items:
                 p_rgb, p_d, _ = self.renderer.render(it[0], it[1], K, it[2])
                 rgbs.append(p_rgb)
                 deps.append(_rel(p_d, it[3]))
             with torch.inference_mode():
-                pt, pr = self.net(to_input(np.stack(rgbs), np.stack(deps)), obs)
-            pt, pr = pt.numpy() * MAX_TRANS_M, pr.numpy() * MAX_ROT_RAD * float(self.network_rotation)
+                pt, pr = net(to_input(np.stack(rgbs), np.stack(deps)), obs)
+            pt, pr = pt.numpy() * MAX_TRANS_M * use_t, pr.numpy() * MAX_ROT_RAD * use_r
             for k, it in enumerate(items):
                 it[1] = apply_delta(it[1], pt[k], pr[k], self.models[it[0]].centre)
         for it in items:
