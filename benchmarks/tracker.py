@@ -32,6 +32,12 @@ from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcel
 SEED_BASE = 9000  # held-out seeds: object placement and camera noise never used in training
 
 
+def _manifest(weights: pathlib.Path) -> dict | None:
+    """The manifest beside a weights file (how it was made), if there is one."""
+    path = pathlib.Path(weights).with_name("manifest.json")
+    return json.loads(path.read_text()) if path.exists() else None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time per sequence")
@@ -96,7 +102,6 @@ def main() -> None:
         print(json.dumps({label: {k: {t: (v[t]["trans_mean_mm"], v[t]["rot_mean_deg"], v[t]["adds_auc"], v[t]["lost"])
                                        for t in trackers} for k, v in per.items()}, "info": info}), flush=True)
     result["rate_hz"] = {f"{t}_peg_and_hole": round(frames[t] / max(seconds[t], 1e-9), 1) for t in trackers}
-    manifest = pathlib.Path(DEFAULT_WEIGHTS).with_name("manifest.json")
     result["settings"] = {
         "duration_s": args.duration, "in_hand_duration_s": args.in_hand_duration, "frame_rate_hz": 30.0,
         "network_only_iterations": args.iterations,
@@ -123,9 +128,8 @@ def main() -> None:
                   "an arm, so the carried peg gets no carrier prior (the trials give it the hand's motion); "
                   "poorly constrained ICP directions stay at the prediction; each object's ICP leaves out "
                   "the points the other object's model explains",
-        "weights_manifest": json.loads(manifest.read_text()) if manifest.exists() else None,
-        "depth_weights_manifest": (json.loads(args.depth_weights.with_name("manifest.json").read_text())
-                                   if args.depth_weights.with_name("manifest.json").exists() else None),
+        "weights_manifest": _manifest(DEFAULT_WEIGHTS),
+        "depth_weights_manifest": _manifest(args.depth_weights),
     }
     result["wall_seconds"] = round(time.time() - t_all, 1)
     path = write_result("tracker", result)

@@ -31,7 +31,7 @@ def _block(cin: int, cout: int, stride: int) -> nn.Sequential:
 class _Stem(nn.Sequential):
     def __init__(self, width: int, channels: int = 4) -> None:
         # Stride 2 from the first layer: full-resolution layers cost 3-4x the time on CPU.
-        super().__init__(_block(channels, width, 2),                                   # 32x32
+        super().__init__(_block(channels, width, 2),                                    # 32x32
                          _block(width, 2 * width, 2), _block(2 * width, 2 * width, 1),  # 16x16
                          _block(2 * width, 4 * width, 2), _block(4 * width, 4 * width, 1))  # 8x8
 

@@ -19,6 +19,8 @@ import torch.nn.functional as F
 
 from tightfit.perception.network import DEPTH_SCALE_M, MAX_ROT_RAD, MAX_TRANS_M, TrackNet, count_parameters, to_input
 
+DEPTH_NOISE_M = 0.002  # default bound of the augmentation's depth noise std (m)
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -31,8 +33,8 @@ class TrainConfig:
     weight_decay: float = 1e-4
     width: int = 16
     inputs: str = "rgbd"  # or "depth" (network.INPUTS)
-    depth_scale_m: float = 0.05  # the network's relative-depth unit (network.TrackNet)
-    depth_noise_m: float = 0.002  # augmentation: Gaussian depth noise std drawn from [0, this]
+    depth_scale_m: float = DEPTH_SCALE_M  # the network's relative-depth unit (network.TrackNet)
+    depth_noise_m: float = DEPTH_NOISE_M  # augmentation: Gaussian depth noise std drawn from [0, this]
     # The noise bound grows from a fifth of depth_noise_m to all of it over this fraction of the
     # budget (0: from the start). Depth-only, 10 mm scale, 40k pairs: with noise up to 0.4 mm the
     # held-out rotation error began to fall after ~2000 steps; with up to 2 mm, not in 3400.
@@ -73,7 +75,7 @@ def _load(paths: list[pathlib.Path]) -> dict[str, np.ndarray]:
     return out
 
 
-def augment_observed(x: torch.Tensor, g: torch.Generator, depth_noise_m: float = 0.002) -> torch.Tensor:
+def augment_observed(x: torch.Tensor, g: torch.Generator, depth_noise_m: float = DEPTH_NOISE_M) -> torch.Tensor:
     """HSV-like colour shift, Gaussian noise and blur on RGB; noise, holes, edge dropout on depth."""
     b = x.shape[0]
     rgb, d = x[:, :3] + 0.5, x[:, 3:4]
@@ -105,7 +107,7 @@ def augment_observed(x: torch.Tensor, g: torch.Generator, depth_noise_m: float =
     return torch.cat([rgb.clamp(0, 1) - 0.5, d], dim=1)
 
 
-def _batch(data: dict, idx: np.ndarray, g: torch.Generator | None, depth_noise_m: float = 0.002):
+def _batch(data: dict, idx: np.ndarray, g: torch.Generator | None, depth_noise_m: float = DEPTH_NOISE_M):
     prior = to_input(data["prior_rgb"][idx], data["prior_depth"][idx])
     obs = to_input(data["obs_rgb"][idx], data["obs_depth"][idx])
     if g is not None:
