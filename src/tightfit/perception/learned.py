@@ -21,7 +21,7 @@ from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
 from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import apply_delta, delta_between
 from tightfit.perception.synthetic import _rel
-from tightfit.perception.tracker import Tracker, depth_agreement
+from tightfit.perception.tracker import Tracker, depth_agreement, occluded_fraction
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
@@ -29,6 +29,7 @@ DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tra
 DEPTH_WEIGHTS = DEFAULT_WEIGHTS.parents[1] / "tracker_depth" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
 ICP_RENDER_PX = 96  # the ICP polish renders the model at this crop size (finer than the network's 64)
+MAX_STATIC_OCCLUSION = 0.05  # choice: a static object with more of its pixels hidden keeps its pose
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: the network's answer is kept over ICP's only if the depth agrees with it better by this
 # much (tracker benchmark, carried small circle: 0.94 mm with no margin, 0.56 with 0.05; the
@@ -154,7 +155,13 @@ class LearnedTracker(Tracker):
                     self.polish_kept += 1
             _, d_new, _ = self.renderer.render(name, T, K, win)
             agree, _ = depth_agreement(d_new, o_d)
-            out[name] = (T, float(agree), agree >= MIN_AGREEMENT)
+            ok = agree >= MIN_AGREEMENT
+            if name in self.static and occluded_fraction(d_new, o_d) > MAX_STATIC_OCCLUSION:
+                # The static pose holds while something stands in front of the object: fitting
+                # what the hand leaves in view walked a hole 0.2 -> 0.5 mm off as the peg came over
+                # it (traced, triangle seed 9), twice the clearance.
+                ok = False
+            out[name] = (T, float(agree), ok)
         return out
 
     def _bounded_step(self, name: str, T_pred: NDArray, T_icp: NDArray, T_start: NDArray, win, o_d: NDArray) -> NDArray:

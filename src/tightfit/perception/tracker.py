@@ -223,6 +223,13 @@ def _blend(T_old: NDArray, T_new: NDArray, gain: float) -> NDArray[np.float64]:
     return make_T(R, T_old[:3, 3] + gain * (T_new[:3, 3] - T_old[:3, 3]))
 
 
+def occluded_fraction(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> float:
+    """The fraction of a rendered model crop's pixels behind an observed surface (an occluder)."""
+    model = rendered_depth > 0
+    hidden = model & (observed_depth > 0) & (observed_depth - rendered_depth < -tol_m)
+    return float(hidden.sum()) / max(1, int(model.sum()))
+
+
 def depth_agreement(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> tuple[float, float]:
     """(inlier fraction, coverage) of a rendered model crop against the observed depth crop.
 
