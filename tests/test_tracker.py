@@ -172,6 +172,73 @@ def test_learned_tracker_catches_up_with_a_peg_turned_further_than_a_frame_step(
         wc.close()
 
 
+def test_occluded_fraction_counts_only_surfaces_in_front():
+    from tightfit.perception.tracker import occluded_fraction
+
+    rendered = np.zeros((4, 4))
+    rendered[:2] = 0.5  # 8 model pixels
+    observed = np.full((4, 4), 0.5)
+    observed[0, :2] = 0.45  # two in front of the model (an occluder)
+    observed[1, 0] = 0.6  # one behind it (not an occluder), one with no depth
+    observed[1, 1] = 0.0
+    observed[3, 3] = 0.1  # in front, but outside the model
+    assert occluded_fraction(rendered, observed) == pytest.approx(2 / 8)
+    assert occluded_fraction(np.zeros((4, 4)), observed) == 0.0
+
+
+@needs_weights
+def test_a_static_hole_is_refined_in_view_and_held_while_partly_hidden():
+    """A static hole started 1.5 mm off is pulled in from what the camera sees, but keeps its pose
+    while something in front hides a part of it (fitting the rest walked a hole 0.2 -> 0.5 mm off
+    as the hand came over it)."""
+    from dataclasses import replace
+
+    from tightfit.perception.learned import LearnedTracker
+    from tightfit.perception.render import crop_window_for
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    class HalfHidden:
+        """The workcell camera with a plate 5 cm in front of the left half of a window."""
+
+        def __init__(self, camera, win):
+            self.camera, self.win = camera, win
+
+        def __getattr__(self, name):
+            return getattr(self.camera, name)
+
+        def latest_frame(self):
+            f = self.camera.latest_frame()
+            depth = f.depth_m.copy()
+            u0, v0, h = int(self.win.u - self.win.side_px / 2), int(self.win.v), int(self.win.side_px / 2)
+            depth[v0 - h:v0 + h, u0:int(self.win.u)] = np.clip(depth[v0 - h:v0 + h, u0:int(self.win.u)] - 0.05, 0.1, None)
+            return replace(f, depth_m=depth)
+
+    wc = Workcell(WorkcellConfig(peg="large_circle", seed=11))
+    try:
+        peg, hole = workcell_models("large_circle")
+        gt = wc.ground_truth()
+        T_start = gt.T_world_hole().copy()
+        T_start[:2, 3] += [0.0015, 0.0]
+        errors = {}
+        for hidden in (False, True):
+            camera = wc.robot.camera
+            if hidden:
+                T_cam_hole = np.linalg.inv(camera.T_world_cam) @ T_start
+                camera = HalfHidden(camera, crop_window_for(T_cam_hole, hole, camera.intrinsics))
+            tr = LearnedTracker(camera, wc.robot.clock, [peg, hole], static=(hole.name,))
+            tr.initialize({peg.name: gt.T_world_peg(), hole.name: T_start})
+            tr.spin(1.0)
+            p = tr.get_poses()[hole.name]
+            assert not p.lost
+            errors[hidden] = float(np.linalg.norm(p.T_world_obj[:3, 3] - gt.T_world_hole()[:3, 3]))
+            if hidden:
+                assert np.allclose(p.T_world_obj, T_start)  # held where it was: nothing was fitted
+        assert errors[False] < 0.0007, errors  # in view: pulled most of the 1.5 mm in
+    finally:
+        wc.close()
+
+
 def test_sequence_runner_refuses_an_unknown_motion():
     from tightfit.experiments.tracker_eval import run_sequence
 
