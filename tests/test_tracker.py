@@ -187,12 +187,14 @@ def test_occluded_fraction_counts_only_surfaces_in_front():
 
 
 @needs_weights
-def test_a_static_hole_is_refined_in_view_and_held_while_partly_hidden():
+@pytest.mark.parametrize("kind", ["learned", "icp"])
+def test_a_static_hole_is_refined_in_view_and_held_while_partly_hidden(kind):
     """A static hole started 1.5 mm off is pulled in from what the camera sees, but keeps its pose
     while something in front hides a part of it (fitting the rest walked a hole 0.2 -> 0.5 mm off
     as the hand came over it)."""
     from dataclasses import replace
 
+    from tightfit.perception.icp import ICPTracker
     from tightfit.perception.learned import LearnedTracker
     from tightfit.perception.render import crop_window_for
     from tightfit.sim.tracking_models import workcell_models
@@ -226,7 +228,8 @@ def test_a_static_hole_is_refined_in_view_and_held_while_partly_hidden():
             if hidden:
                 T_cam_hole = np.linalg.inv(camera.T_world_cam) @ T_start
                 camera = HalfHidden(camera, crop_window_for(T_cam_hole, hole, camera.intrinsics))
-            tr = LearnedTracker(camera, wc.robot.clock, [peg, hole], static=(hole.name,))
+            tr = {"learned": LearnedTracker, "icp": ICPTracker}[kind](camera, wc.robot.clock, [peg, hole],
+                                                                    static=(hole.name,))
             tr.initialize({peg.name: gt.T_world_peg(), hole.name: T_start})
             tr.spin(1.0)
             p = tr.get_poses()[hole.name]

@@ -21,7 +21,7 @@ from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
 from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import apply_delta, delta_between
 from tightfit.perception.synthetic import _rel
-from tightfit.perception.tracker import Tracker, depth_agreement, occluded_fraction
+from tightfit.perception.tracker import MAX_STATIC_OCCLUSION, Tracker, depth_agreement, occluded_fraction
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
@@ -29,7 +29,6 @@ DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tra
 DEPTH_WEIGHTS = DEFAULT_WEIGHTS.parents[1] / "tracker_depth" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
 ICP_RENDER_PX = 96  # the ICP polish renders the model at this crop size (finer than the network's 64)
-MAX_STATIC_OCCLUSION = 0.05  # choice: a static object with more of its pixels hidden keeps its pose
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: the network's answer is kept over ICP's only if the depth agrees with it better by this
 # much (tracker benchmark, carried small circle: 0.94 mm with no margin, 0.56 with 0.05; the

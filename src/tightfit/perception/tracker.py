@@ -223,6 +223,9 @@ def _blend(T_old: NDArray, T_new: NDArray, gain: float) -> NDArray[np.float64]:
     return make_T(R, T_old[:3, 3] + gain * (T_new[:3, 3] - T_old[:3, 3]))
 
 
+MAX_STATIC_OCCLUSION = 0.05  # choice: a static object with more of its pixels hidden keeps its pose
+
+
 def occluded_fraction(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> float:
     """The fraction of a rendered model crop's pixels behind an observed surface (an occluder)."""
     model = rendered_depth > 0
