@@ -189,9 +189,9 @@ def test_occluded_fraction_counts_only_surfaces_in_front():
 @needs_weights
 @pytest.mark.parametrize("kind", ["learned", "icp"])
 def test_a_static_hole_is_refined_in_view_and_held_while_partly_hidden(kind):
-    """A static hole started 1.5 mm off is pulled in from what the camera sees, but keeps its pose
-    while something in front hides a part of it (fitting the rest walked a hole 0.2 -> 0.5 mm off
-    as the hand came over it)."""
+    """With static_hold_hidden set, a static hole started 1.5 mm off is pulled in from what the
+    camera sees, but keeps its pose while something in front hides a part of it (fitting the rest
+    walked a hole 0.2 -> 0.5 mm off as the hand came over it)."""
     from dataclasses import replace
 
     from tightfit.perception.icp import ICPTracker
@@ -230,6 +230,7 @@ def test_a_static_hole_is_refined_in_view_and_held_while_partly_hidden(kind):
                 camera = HalfHidden(camera, crop_window_for(T_cam_hole, hole, camera.intrinsics))
             tr = {"learned": LearnedTracker, "icp": ICPTracker}[kind](camera, wc.robot.clock, [peg, hole],
                                                                     static=(hole.name,))
+            tr.static_hold_hidden = 0.05  # an option, off by default
             tr.initialize({peg.name: gt.T_world_peg(), hole.name: T_start})
             tr.spin(1.0)
             p = tr.get_poses()[hole.name]

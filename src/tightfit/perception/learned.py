@@ -21,7 +21,7 @@ from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
 from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import apply_delta, delta_between
 from tightfit.perception.synthetic import _rel
-from tightfit.perception.tracker import MAX_STATIC_OCCLUSION, Tracker, depth_agreement, occluded_fraction
+from tightfit.perception.tracker import Tracker, depth_agreement, occluded_fraction
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
@@ -155,11 +155,9 @@ class LearnedTracker(Tracker):
             _, d_new, _ = self.renderer.render(name, T, K, win)
             agree, _ = depth_agreement(d_new, o_d)
             ok = agree >= MIN_AGREEMENT
-            if name in self.static and occluded_fraction(d_new, o_d) > MAX_STATIC_OCCLUSION:
-                # The static pose holds while something stands in front of the object: fitting
-                # what the hand leaves in view walked a hole 0.2 -> 0.5 mm off as the peg came over
-                # it (traced, triangle seed 9), twice the clearance.
-                ok = False
+            if (name in self.static and self.static_hold_hidden is not None
+                    and occluded_fraction(d_new, o_d) > self.static_hold_hidden):
+                ok = False  # partly hidden: the static pose holds (see Tracker.static_hold_hidden)
             out[name] = (T, float(agree), ok)
         return out
 

@@ -198,6 +198,11 @@ class Tracker(ABC):
 
     static_gain = 0.15  # choice: a static object's pose averages its last ~7 refinements (1.2 s)
     static_every = 5  # choice: refine static objects at 6 Hz
+    # Off (None) by default: a static object with more than this fraction of its pixels behind an
+    # occluder keeps its pose. At 0.05 it holds a hole's own pose better (tracker benchmark, holes
+    # 0.29-0.39 -> 0.26-0.39 mm), but the insertions got slower (insertion benchmark at 7cfb620:
+    # 44/60 against 43, large circle median 64.7 s against 50.5, 66.4 min of wall time; README).
+    static_hold_hidden: float | None = None
     lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
     # choice: fraction of the last frame-to-frame translation carried into the next frame's
     # starting pose (a damped constant-velocity prior): a carried peg moves up to ~2 mm a frame
@@ -221,9 +226,6 @@ def _blend(T_old: NDArray, T_new: NDArray, gain: float) -> NDArray[np.float64]:
     """T_old moved the fraction gain of the way to T_new (rotation along the geodesic)."""
     R = T_old[:3, :3] @ so3_exp(gain * so3_log(T_old[:3, :3].T @ T_new[:3, :3]))
     return make_T(R, T_old[:3, 3] + gain * (T_new[:3, 3] - T_old[:3, 3]))
-
-
-MAX_STATIC_OCCLUSION = 0.05  # choice: a static object with more of its pixels hidden keeps its pose
 
 
 def occluded_fraction(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> float:
