@@ -228,11 +228,14 @@ def _blend(T_old: NDArray, T_new: NDArray, gain: float) -> NDArray[np.float64]:
     return make_T(R, T_old[:3, 3] + gain * (T_new[:3, 3] - T_old[:3, 3]))
 
 
+def _occluded(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float) -> NDArray[np.bool_]:
+    """Model pixels with an observed surface more than tol_m in front of them (an occluder)."""
+    return (rendered_depth > 0) & (observed_depth > 0) & (observed_depth - rendered_depth < -tol_m)
+
+
 def occluded_fraction(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> float:
     """The fraction of a rendered model crop's pixels behind an observed surface (an occluder)."""
-    model = rendered_depth > 0
-    hidden = model & (observed_depth > 0) & (observed_depth - rendered_depth < -tol_m)
-    return float(hidden.sum()) / max(1, int(model.sum()))
+    return float(_occluded(rendered_depth, observed_depth, tol_m).sum()) / max(1, int((rendered_depth > 0).sum()))
 
 
 def depth_agreement(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> tuple[float, float]:
@@ -248,8 +251,7 @@ def depth_agreement(rendered_depth: NDArray, observed_depth: NDArray, tol_m: flo
         return 0.0, 0.0
     obs = model & (observed_depth > 0)
     diff = observed_depth - rendered_depth
-    occluder = obs & (diff < -tol_m)
-    judged = obs & ~occluder
+    judged = obs & ~_occluded(rendered_depth, observed_depth, tol_m)
     n_judged = int(judged.sum())
     coverage = float(obs.sum()) / n_model
     if n_judged < max(10, 0.05 * n_model):
