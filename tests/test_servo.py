@@ -370,6 +370,28 @@ def test_spiral_does_not_push_a_peg_tilted_on_the_rim_until_its_own_hover_budget
         assert depth_after(1.8) < 0.025  # pushed once the hover budget was spent
 
 
+@pytest.mark.parametrize("bounded", [False, True])
+def test_spiral_keeps_every_finger_near_its_grip_while_a_caught_peg_does_not_turn(bounded) -> None:
+    """A peg caught tilted on the rim does not follow the hand: the upright servo winds on. With
+    grip_command given, no finger's command leaves max_grip_offset of it (a finger wound open
+    past first contact lets go); without, the thumb is wound far open."""
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+    R_tilted = tilt_about(np.array([0.0, 1.0]), np.radians(10.0))
+    world.hand.R_palm_peg = lambda: R_tilted  # caught: the hand cannot straighten it
+    grip = world.hand.commanded()
+    seen = []
+    set_actuators = world.hand.set_actuators
+    world.hand.set_actuators = lambda a, duration_s=0.2: (seen.append(np.asarray(a, float)), set_actuators(a, duration_s))
+    spiral_insertion(_ctx(world), 0.001, timeout_s=20.0, amplitude_rad=0.01, period_s=2, descend_m_s=0.004,
+                     slipped_tilt_rad=np.pi, grip_command=grip if bounded else None, max_grip_offset_rad=0.3)
+    worst = float(np.max(np.abs(np.array(seen) - grip)))
+    if bounded:
+        assert worst <= 0.3 + 0.01 * np.sqrt(2) + 1e-9  # the bound, plus the spiral on top (both patterns)
+    else:
+        assert worst > 0.5
+
+
 @pytest.mark.parametrize("search_rad", [0.0, np.radians(8.0)])
 def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_rad) -> None:
     """The tracker reads the peg's yaw 5 deg off (a near-round outline in the fingers): the yaw

@@ -166,6 +166,40 @@ def test_a_peg_held_leaning_is_set_down_upright_just_above_the_table() -> None:
     assert "fell over" not in r.reason
 
 
+def test_a_recovery_gives_the_fingers_the_grasp_command_back_before_they_let_go() -> None:
+    """The servos leave the fingers on differential commands (after a long spiral the thumb of a
+    small circle was off the peg, and the two fingers pushed the standing peg over as they
+    opened: seed 5). The set-down returns them to the grasp's own command first, so all three
+    fingertips hold the peg when it is let go, and it stays standing."""
+    from tightfit.robot import openhand
+    from tightfit.tasks.insertion import default_config
+
+    cfg = dataclasses.replace(default_config("large_circle"), spiral_timeout_s=4.0, recoveries=1)
+    commands, at_open = [], []  # every hand command; ground truth when the recovery opens the hand
+
+    def factory(wc):
+        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+
+        def recording(a, duration_s=0.2):
+            if np.allclose(a, openhand.OPEN_COMMAND) and commands and wc.clock.now() > 10.0:
+                tips = {c[1] for c in gt.contacts_of(wc.peg_name) if c[1].endswith("_tip")}
+                at_open.append((hand.commanded(), len(tips)))
+            commands.append(np.array(a, dtype=float))
+            set_actuators(a, duration_s)
+
+        hand.set_actuators = recording
+        return OracleTracker(wc)
+
+    r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=factory, config=cfg)
+    names = [name for name, _ in r.phases]
+    assert "recover" in names and names.count("grasp") == 2, names
+    grasp = next(c for c in commands if not np.allclose(c, openhand.OPEN_COMMAND))
+    held, n_tips = at_open[0]
+    np.testing.assert_allclose(held, grasp, atol=1e-9)  # not the spiral's last command
+    assert n_tips == 3
+    assert "fell over" not in r.reason
+
+
 def test_same_seed_same_trial() -> None:
     a = run_trial("triangle", seed=1, tracker="oracle")
     b = run_trial("triangle", seed=1, tracker="oracle")

@@ -131,6 +131,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                        any_yaw=fits_any_yaw(symmetry))
     log = ctx.log
 
+    grasp_cmd = openhand.grasp_command(d_o, squeeze_rad=config.grasp_squeeze_rad)
     base_spheres = list(planner.scene.tool_spheres)
     T_flange_peg_held = None  # how the current attempt's peg hangs in the hand (flange frame)
     peg_corners = np.vstack([np.column_stack([peg.profile.vertices, np.full(len(peg.profile.vertices), z)])
@@ -154,7 +155,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         log.phase("grasp", clock.now())
         planner.scene.tool_spheres = list(base_spheres)
         T_flange_peg_held = None
-        grasp = openhand.grasp_command(d_o, squeeze_rad=config.grasp_squeeze_rad)
+        grasp = grasp_cmd
         below_flange = openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m + peg.height_m
 
         def approach_and_close(T_peg_table: NDArray[np.float64]) -> None:
@@ -314,6 +315,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   upright_gain_per_s=config.spiral_upright_gain_per_s,
                                   upright_when_entered=config.spiral_upright_when_entered,
                                   max_drag_m=config.spiral_max_drag_m,
+                                  grip_command=grasp_cmd, max_grip_offset_rad=config.spiral_max_grip_offset_rad,
                                   resume_when_straight=config.spiral_resume_when_straight,
                                   hover_when_tilted=config.spiral_hover_when_tilted,
                                   max_yaw_turn_rad=config.spiral_max_yaw_turn_rad,
@@ -346,6 +348,20 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 break
             except IKError:
                 continue
+        if np.arccos(np.clip(-T_fp[2, 2], -1.0, 1.0)) < config.set_down_regrip_below_rad:
+            # Back to the grasp's own command first: after the servos one finger may have let go
+            # (traced, small circle seed 5: the thumb off, the two fingers pushing the standing
+            # peg over as they opened). The new hang is measured, and the wrist stands it up.
+            # Not for a peg that has slipped far in the fingers: closing the loose finger on it
+            # turned a rectangle from 25 to 73 deg (seed 6).
+            hand.set_actuators(grasp_cmd, 0.5)
+            log.hand_actions += 1
+            clock.sleep(0.3)
+            try:
+                T_fp = hang_seen()
+            except TrackerLost:
+                pass
+            axis = cart.T_cmd()[:3, :3] @ T_fp[:3, 2]
         R_now = cart.T_cmd()[:3, :3]
         turn = np.cross(axis, [0.0, 0.0, 1.0])
         tilt = float(np.arctan2(np.linalg.norm(turn), axis[2]))

@@ -202,7 +202,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      max_drag_m: float = float("inf"), yaw_search_rad: float = 0.0,
                      yaw_search_after_s: float = 20.0, yaw_search_period_s: float = 30.0,
                      yaw_search_in_m: float = 0.003, resume_when_straight: bool = False,
-                     hover_when_tilted: bool = False) -> bool:
+                     hover_when_tilted: bool = False, grip_command: NDArray | None = None,
+                     max_grip_offset_rad: float = float("inf")) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -220,7 +221,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     Ends when the tracker sees the peg within seated_tol of full depth, inside the hole (within
     inside_xy of its axis, inside_tilt of upright), for seated_hold_s (True), or on timeout.
     The arm centres only as far as the peg follows the hand: the hand's commanded offset from the
-    tracked peg may drift by at most max_drag from where it started.
+    tracked peg may drift by at most max_drag from where it started. The hand's upright servo
+    keeps each finger's command within max_grip_offset of grip_command (if given), so that no
+    finger is wound off the peg.
     An outline that fits at one yaw only (yaw_error given) is also searched for by touch in yaw:
     after yaw_search_after_s of pushing on the rim without entering, the yaw servo's target
     swings about the tracked alignment, out to +-yaw_search_rad over yaw_search_period_s (the
@@ -332,6 +335,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         if upright_when_entered or not entered or backing_out:
             w_palm = ctx.R_world_palm().T @ tilt_error(T_peg[:3, 2], T_hole[:3, 2])
             base = np.clip(base + ctx.policy.predict(upright_gain_per_s * w_palm[:2]) * action_s, lo, hi)
+            if grip_command is not None:
+                # A peg caught tilted on the rim does not turn: the servo winds on, until a finger
+                # lets go of it (traced, rectangle seed 4: thumb at 0, fingers 0.7 rad past grip).
+                base = np.clip(base, grip_command - max_grip_offset_rad, grip_command + max_grip_offset_rad)
         e_world = T_hole[:3, :2] @ T_hole_peg[:2, 3]
         # Inside the hole the walls hold it centred: steps on a noisy xy reading would only push
         # the peg sideways against them, and a sideways push on the hand tilts it into a wedge.

@@ -31,6 +31,9 @@ class InsertionConfig:
     lift_m: float = 0.10
     grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
     regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
+    # Before a recovery's set-down, a peg hanging within this of the palm axis gets the grasp's
+    # own finger command back (0: never), so that all three fingers hold it when they let go.
+    set_down_regrip_below_rad: float = np.radians(15.0)
     recoveries: int = 2  # a peg lost (or seen dropped) after the grasp: set down, detect, start over
     rotation_tol_rad: float = np.radians(1.5)
     max_rotation_actions: int = 120
@@ -62,6 +65,10 @@ class InsertionConfig:
     spiral_centring_gain: float = 0.2  # fraction of the tracked xy error the arm removes per action (0.5: oscillates)
     spiral_upright_gain_per_s: float = 1.0  # hand rate per rad of tracked tilt while spiralling
     spiral_max_drag_m: float = float("inf")  # the hand's offset from the tracked peg may drift this far while centring
+    # The spiral's upright servo keeps each finger's command this near the grasp's: a finger wound
+    # open past first contact (the squeeze is 0.4 rad) lets go (oracle, 12 seeds: rectangle 10 ->
+    # 12/12 with the set-down regrip; 0.3 lost a small circle).
+    spiral_max_grip_offset_rad: float = 0.4
     spiral_upright_when_entered: bool = False  # keep servoing tilt inside the hole (False: the walls align it)
     seated_tol_m: float = 0.001
     timeout_s: float = 300.0
