@@ -155,7 +155,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         log.phase("grasp", clock.now())
         planner.scene.tool_spheres = list(base_spheres)
         T_flange_peg_held = None
-        grasp = grasp_cmd
         below_flange = openhand.flange_height_above_contacts(d_o) - config.grasp_below_top_m + peg.height_m
 
         def approach_and_close(T_peg_table: NDArray[np.float64]) -> None:
@@ -179,7 +178,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                                f"{p_grasp[1]:.3f}) m: {err}") from err
                     raise
             cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
-            hand.set_actuators(grasp, 1.0)
+            hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)
 
@@ -221,7 +220,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 error[:2] += peg_pose()[:2, 3] - p_held[:2]
             cart.move_by([error[0], error[1], 0.0], settle_s=0.3)
             cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5)
-            hand.set_actuators(grasp, 1.0)
+            hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)
         else:
