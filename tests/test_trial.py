@@ -115,6 +115,44 @@ class _SeesThePegFallenOver(_LosesThePegOnce):
         return poses
 
 
+class _ReadsTheFirstLiftHigh(OracleTracker):
+    """The oracle, but while the peg is up in the hand for the first time it reads 6 cm higher (a
+    peg slipping in the fingers read 24-44 mm off: rectangle seed 5, learned tracker)."""
+
+    z_rest = None
+    episode = "before"  # -> "lifted" -> "after"
+    readings_high = 0
+
+    def get_poses(self):
+        poses = dict(super().get_poses())
+        name = next(n for n in poses if not n.endswith("_hole"))
+        T = poses[name].T_world_obj.copy()
+        self.z_rest = T[2, 3] if self.z_rest is None else self.z_rest
+        up = T[2, 3] - self.z_rest
+        if self.episode == "before" and up > 0.01:
+            self.episode = "lifted"
+        elif self.episode == "lifted" and up < 0.005:
+            self.episode = "after"
+        if self.episode == "lifted":
+            T[2, 3] += 0.06
+            poses[name] = dataclasses.replace(poses[name], T_world_obj=T)
+            self.readings_high += 1
+        return poses
+
+
+def test_a_regrasp_does_not_follow_a_height_misreading_up_off_the_peg() -> None:
+    """The first grasp holds but its lift reads 6 cm high. Followed in full, the corrected grasp
+    closes above the peg and steps down 1 cm per miss: it ran out of grasps. The correction's rise
+    is capped at 4 cm (every oracle grasp measures 21-32 mm), and the regrasp holds."""
+    made = []
+    r = run_trial("large_circle", seed=0, tracker="oracle",
+                  tracker_factory=lambda wc: made.append(_ReadsTheFirstLiftHigh(wc)) or made[0])
+    assert made[0].episode == "after" and made[0].readings_high > 0  # the misreading happened
+    assert "grasp failed" not in r.reason, r.reason
+    assert "align_yaw" in [name for name, _ in r.phases]  # held and lifted
+    assert r.success, r.reason
+
+
 def test_a_peg_that_fell_over_when_set_down_ends_the_trial_with_a_reason() -> None:
     r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=_SeesThePegFallenOver)
     assert r.reason.startswith("aborted: the peg fell over"), r.reason

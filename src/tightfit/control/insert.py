@@ -45,6 +45,8 @@ from tightfit.tasks.insertion import InsertionConfig
 HOLE_BLOCK_MARGIN_M = 0.02
 REGRASP_LIFT_M = 0.02
 GRASP_RETRIES = 2  # extra grasps after a miss
+# The regrasp's height correction is +21 to +32 mm on every oracle grasp: more is a misreading.
+REGRASP_MAX_RISE_M = 0.04
 REDETECT_RISE_M = 0.05  # open fingers this far above the grasp are clear of the peg's cluster
 # A spiral that timed out is tried again from a fresh grasp only with this much of the task's time
 # left: setting the peg down, grasping, tilting and reaching the rim again take ~45 s.
@@ -209,9 +211,15 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             if lifted and grasp_no >= config.regrasps:
                 break
             expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
-            # Held: the tracked offset is the arm's error plus the grasp's. Missed: only xy is
-            # known, and a miss above the peg is the likely cause, so go 1 cm lower.
-            error = T_peg[:3, 3] - expected if lifted else np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
+            # Held: the tracked offset is the arm's error plus the grasp's, its rise capped (a peg
+            # slipping in the fingers read centimetres off in z: traced on rectangle 5, learned, the
+            # corrected grasps closed 5-6 cm above it). Missed: only xy is known, and a miss above
+            # the peg is the likely cause, so go 1 cm lower.
+            if lifted:
+                error = T_peg[:3, 3] - expected
+                error[2] = min(error[2], REGRASP_MAX_RISE_M)
+            else:
+                error = np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
             cart.move_by([0.0, 0.0, -REGRASP_LIFT_M + 0.002], settle_s=0.3)
             p_held = peg_pose()[:3, 3]
             if release_and_look(REDETECT_RISE_M):
@@ -426,7 +434,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         if hole_state is None or hole_state.lost:
             names.append(peg.hole_name)
         if not _redetect(tracker, names):
-            raise err if err is not None else TrackerLost(f"{peg.peg_name!r} not found after setting it down")
+            after = f" (set down after: {err})" if err is not None else " (set down after a spiral timeout)"
+            raise TrackerLost(f"{peg.peg_name!r} not found after setting it down{after}") from err
         return peg_pose(), let_go
 
     T_table = T_peg0

@@ -66,9 +66,10 @@ class InsertionConfig:
     spiral_upright_gain_per_s: float = 1.0  # hand rate per rad of tracked tilt while spiralling
     spiral_max_drag_m: float = float("inf")  # the hand's offset from the tracked peg may drift this far while centring
     # The spiral's upright servo keeps each finger's command this near the grasp's: a finger wound
-    # open past first contact (the squeeze is 0.4 rad) lets go (oracle, 12 seeds: rectangle 10 ->
-    # 12/12 with the set-down regrip; 0.3 lost a small circle).
-    spiral_max_grip_offset_rad: float = 0.4
+    # open well past first contact (the squeeze is 0.4 rad) lets go (oracle, 12 seeds: rectangle 10
+    # -> 12/12 with the set-down regrip; 0.3 lost a small circle; 0.5 rather than 0.4 gave the
+    # pear room to turn upright, oracle 59 -> 60/60).
+    spiral_max_grip_offset_rad: float = 0.5
     spiral_upright_when_entered: bool = False  # keep servoing tilt inside the hole (False: the walls align it)
     seated_tol_m: float = 0.001
     timeout_s: float = 300.0
