@@ -204,6 +204,46 @@ def test_a_peg_held_leaning_is_set_down_upright_just_above_the_table() -> None:
     assert "fell over" not in r.reason
 
 
+def test_a_peg_slipped_in_the_fingers_is_stood_up_on_the_table_about_its_corner() -> None:
+    """The pivot set-down (set_down_pivot_on_table), forced here for a rectangle left leaning by
+    a spiral out of time (every hang counts as slipped with the regrip threshold at 0): the peg
+    is put down tilted, its corner on the table, and the hand turns about that corner until it
+    stands; the hand backs off and opens, and the peg stays standing for the fresh grasp."""
+    from tightfit.robot import openhand
+    from tightfit.tasks.insertion import default_config
+
+    cfg = dataclasses.replace(default_config("rectangle"), spiral_timeout_s=0.5, beta_f_rad=np.radians(20.0),
+                              recoveries=1, set_down_regrip_below_rad=0.0)
+    trace, opened = [], []  # ground truth (for the test only): time, lowest point, tilt
+
+    def factory(wc):
+        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+
+        def state():
+            T = gt.T_world_peg()  # frame at the centre of the peg's bottom face
+            low = T[2, 3] + float(np.min(wc.config.peg_profile.vertices @ T[2, :2]))  # its lowest corner
+            return wc.clock.now(), low, np.degrees(np.arccos(np.clip(T[2, 2], -1, 1)))
+
+        def recording(a, duration_s=0.2):
+            if np.allclose(a, openhand.OPEN_COMMAND):
+                opened.append(state())
+            set_actuators(a, duration_s)
+
+        hand.set_actuators = recording
+        wc.add_observer(lambda w: trace.append(state()), 0.05)
+        return OracleTracker(wc)
+
+    r = run_trial("rectangle", seed=0, tracker="oracle", tracker_factory=factory, config=cfg)
+    t_recover = next(t for name, t in r.phases if name == "recover")
+    t_open = [o for o in opened if o[0] > t_recover][0][0]
+    during = [s for s in trace if t_recover < s[0] < t_open]
+    # On the table by its corner while still leaning: the pivot, not an upright set-down in the air.
+    assert any(low < 0.002 and tilt > 4.0 for _, low, tilt in during), min(during, key=lambda s: s[1])
+    after = [s for s in trace if t_open + 1.0 < s[0] < t_open + 2.0]
+    assert after and max(tilt for _, _, tilt in after) < 4.0, after[-1]
+    assert "fell over" not in r.reason, r.reason
+
+
 def test_a_recovery_gives_the_fingers_the_grasp_command_back_before_they_let_go() -> None:
     """The servos leave the fingers on differential commands (after a long spiral the thumb of a
     small circle was off the peg, and the two fingers pushed the standing peg over as they

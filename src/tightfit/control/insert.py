@@ -58,6 +58,18 @@ OUT_OF_REACH_MM = 20.0
 SET_DOWN_CLEARANCE_M = 0.01  # a peg set down to be grasped again is carried to its lowest corner this high
 SET_DOWN_OPEN_S = 0.5  # and let go over this long (2 s did not keep oracle rectangle 1 standing)
 SET_DOWN_GAP_M = 0.003  # and then, as the tracker sees it, lowered to this gap before the fingers open
+# A peg slipped in the fingers is instead put on the table by its lowest corner, pressed this far,
+# and stood up by turning the hand about that corner this much a step (each over this long), until
+# it reads upright within this
+SET_DOWN_PIVOT_PRESS_M = 0.001
+SET_DOWN_PIVOT_STEP_RAD = float(np.radians(2.0))
+SET_DOWN_PIVOT_STEP_S = 0.2
+SET_DOWN_PIVOT_DONE_RAD = float(np.radians(2.0))
+SET_DOWN_PIVOT_MAX_STEPS = 30
+# then each finger opened to this much short of the grasp's command (which squeezes 0.4 past
+# contact; a finger opened only 0.6 from the slip's hold dragged the peg 17 deg as the hand backed off)
+SET_DOWN_PIVOT_LOOSEN_RAD = 0.5
+SET_DOWN_PIVOT_RETREAT_M = 0.03  # and the hand backed off this far along its axis before it opens
 RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hole by this per action
 # choice: how fast the wrist turns a held peg to the hole's yaw. In 0.5 s for any turn (a pear's
 # 200 deg turn) the tracked yaw was 47 deg off at the end of it; at 60 deg/s, within 1.2 deg
@@ -355,7 +367,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 break
             except IKError:
                 continue
-        if np.arccos(np.clip(-T_fp[2, 2], -1.0, 1.0)) < config.set_down_regrip_below_rad:
+        slipped = np.arccos(np.clip(-T_fp[2, 2], -1.0, 1.0)) >= config.set_down_regrip_below_rad
+        pivot = config.set_down_pivot_on_table and slipped
+        if not slipped:
             # Back to the grasp's own command first: after the servos one finger may have let go
             # (traced, small circle seed 5: the thumb off, the two fingers pushing the standing
             # peg over as they opened). The new hang is measured, and the wrist stands it up.
@@ -374,7 +388,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         tilt = float(np.arctan2(np.linalg.norm(turn), axis[2]))
         turn = turn / max(float(np.linalg.norm(turn)), 1e-12)
         table_z = lowest_corner_z(T_peg_table)
-        for f in (1.0, 0.5, 0.0):
+        for f in (0.0, 0.5, 1.0) if pivot else (1.0, 0.5, 0.0):  # the pivot stands up what is left
             R = so3_exp(f * tilt * turn) @ R_now
             # Flange where the peg, hanging as T_fp, stands over its spot, lowest corner 1 cm up.
             p = T_peg_table[:3, 3] - R @ T_fp[:3, 3]
@@ -391,11 +405,50 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             gap = lowest_corner_z(peg_pose()) - table_z
         except TrackerLost:
             return
-        step = float(np.clip(SET_DOWN_GAP_M - gap, -0.01, 0.02 + SET_DOWN_CLEARANCE_M))
+        target_gap = -SET_DOWN_PIVOT_PRESS_M if pivot else SET_DOWN_GAP_M
+        step = float(np.clip(target_gap - gap, -0.01, 0.02 + SET_DOWN_CLEARANCE_M))
         try:
             cart.move_by([0.0, 0.0, step], settle_s=0.3)
         except IKError:
             pass
+        if pivot:
+            stand_up_on_table(table_z)
+            # The hand now leans as far as the peg had slipped: opened there, its fingers knocked a
+            # rectangle stood up from 36 to 0 deg over again (traced, seed 6). Loosen the grip, back
+            # the hand off along its own axis, and only then open it.
+            loose = np.minimum(hand.commanded(), grasp_cmd - SET_DOWN_PIVOT_LOOSEN_RAD)
+            hand.set_actuators(np.clip(loose, *hand.actuator_range), 0.5)
+            log.hand_actions += 1
+            clock.sleep(0.2)
+            try:
+                cart.move_by(-SET_DOWN_PIVOT_RETREAT_M * cart.T_cmd()[:3, 2], duration_s=1.0, settle_s=0.2)
+            except IKError:
+                pass
+
+    def stand_up_on_table(table_z: float) -> None:
+        """Turn the hand, in small steps, about the tracked peg's lowest corner (on the table) until
+        the peg reads upright, keeping that corner pressed lightly on the table. The table holds
+        the corner where the fingers alone would let the peg swing. Stops where the wrist cannot
+        follow or the tracker loses the peg."""
+        for _ in range(SET_DOWN_PIVOT_MAX_STEPS):
+            try:
+                T_peg = peg_pose()
+            except TrackerLost:
+                return
+            turn = np.cross(T_peg[:3, 2], [0.0, 0.0, 1.0])
+            tilt = float(np.arctan2(np.linalg.norm(turn), T_peg[2, 2]))
+            if tilt < SET_DOWN_PIVOT_DONE_RAD:
+                return
+            corners = peg_corners @ T_peg[:3, :3].T + T_peg[:3, 3]
+            c = corners[np.argmin(corners[:, 2])]
+            R = so3_exp(min(SET_DOWN_PIVOT_STEP_RAD, tilt) * turn / np.linalg.norm(turn))
+            T = cart.T_cmd()
+            p = c + R @ (T[:3, 3] - c)
+            p[2] += float(np.clip(table_z - SET_DOWN_PIVOT_PRESS_M - c[2], -0.002, 0.002))
+            try:
+                cart.move_to(_pose(R @ T[:3, :3], p), duration_s=SET_DOWN_PIVOT_STEP_S, settle_s=0.1)
+            except IKError:
+                return
 
     def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception | None) -> tuple[NDArray[np.float64], str]:
         """The tracker lost the peg, sees it where only a drop could have put it, sees it turned in

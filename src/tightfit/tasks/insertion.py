@@ -34,6 +34,10 @@ class InsertionConfig:
     # Before a recovery's set-down, a peg hanging within this of the palm axis gets the grasp's
     # own finger command back (0: never), so that all three fingers hold it when they let go.
     set_down_regrip_below_rad: float = np.radians(15.0)
+    # A peg hanging further off is carried down as it hangs, its lowest corner put on the table,
+    # and stood up by turning the hand about that corner (False: the wrist turns it upright in
+    # the air, where a peg held by two fingers swings about them).
+    set_down_pivot_on_table: bool = True
     recoveries: int = 2  # a peg lost (or seen dropped) after the grasp: set down, detect, start over
     rotation_tol_rad: float = np.radians(1.5)
     max_rotation_actions: int = 120
