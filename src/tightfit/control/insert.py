@@ -355,8 +355,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
 
         Up first: a peg still in or on the hole jammed there when the hand moved off sideways,
         and was pulled from the fingers (traced, rectangle seed 0). A peg let go leaning, as it hangs after a slip, falls over (6 of 17 failed
-        learned trials): the flange turns it upright, as far as the wrist reaches. The arm misses
-        its target by centimetres, so the last stretch down is measured on the tracked peg."""
+        learned trials): the flange turns it upright, as far as the wrist reaches; a peg slipped
+        far off the palm axis instead goes down as it hangs and is stood up about its corner on
+        the table (stand_up_on_table). The arm misses its target by centimetres, so the last
+        stretch down is measured on the tracked peg."""
         axis = cart.T_cmd()[:3, :3] @ T_fp[:3, 2]  # the peg's axis in the world
         # Out along the peg's own axis: a peg wedged leaning in the hole's mouth stayed there while
         # the hand rose straight up, and sprang out of the fingers (traced, rectangle seed 0).
