@@ -214,7 +214,7 @@ def test_a_peg_slipped_in_the_fingers_is_stood_up_on_the_table_about_its_corner(
 
     cfg = dataclasses.replace(default_config("rectangle"), spiral_timeout_s=0.5, beta_f_rad=np.radians(20.0),
                               recoveries=1, set_down_regrip_below_rad=0.0)
-    trace, opened = [], []  # ground truth (for the test only): time, lowest point, tilt
+    trace, opened = [], []  # ground truth every 0.05 s (for the test only): time, lowest point, tilt; open times
 
     def factory(wc):
         gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
@@ -226,7 +226,7 @@ def test_a_peg_slipped_in_the_fingers_is_stood_up_on_the_table_about_its_corner(
 
         def recording(a, duration_s=0.2):
             if np.allclose(a, openhand.OPEN_COMMAND):
-                opened.append(state())
+                opened.append(wc.clock.now())
             set_actuators(a, duration_s)
 
         hand.set_actuators = recording
@@ -235,7 +235,7 @@ def test_a_peg_slipped_in_the_fingers_is_stood_up_on_the_table_about_its_corner(
 
     r = run_trial("rectangle", seed=0, tracker="oracle", tracker_factory=factory, config=cfg)
     t_recover = next(t for name, t in r.phases if name == "recover")
-    t_open = [o for o in opened if o[0] > t_recover][0][0]
+    t_open = [t for t in opened if t > t_recover][0]
     during = [s for s in trace if t_recover < s[0] < t_open]
     # On the table by its corner while still leaning: the pivot, not an upright set-down in the air.
     assert any(low < 0.002 and tilt > 4.0 for _, low, tilt in during), min(during, key=lambda s: s[1])

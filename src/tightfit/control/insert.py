@@ -347,8 +347,12 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                 info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o,
                                       "recoveries": recoveries})
 
+    def lowest_corner(T_world_peg: NDArray[np.float64]) -> NDArray[np.float64]:
+        corners = peg_corners @ T_world_peg[:3, :3].T + T_world_peg[:3, 3]
+        return corners[np.argmin(corners[:, 2])]
+
     def lowest_corner_z(T_world_peg: NDArray[np.float64]) -> float:
-        return float(np.min((peg_corners @ T_world_peg[:3, :3].T)[:, 2]) + T_world_peg[2, 3])
+        return float(lowest_corner(T_world_peg)[2])
 
     def set_down(T_fp: NDArray[np.float64], T_peg_table: NDArray[np.float64]) -> None:
         """Carry the peg, hanging as T_fp, back to where it stood, upright and just above the table.
@@ -386,9 +390,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 pass
             axis = cart.T_cmd()[:3, :3] @ T_fp[:3, 2]
         R_now = cart.T_cmd()[:3, :3]
-        turn = np.cross(axis, [0.0, 0.0, 1.0])
-        tilt = float(np.arctan2(np.linalg.norm(turn), axis[2]))
-        turn = turn / max(float(np.linalg.norm(turn)), 1e-12)
+        turn, tilt = _turn_to_upright(axis)
         table_z = lowest_corner_z(T_peg_table)
         for f in (0.0, 0.5, 1.0) if pivot else (1.0, 0.5, 0.0):  # the pivot stands up what is left
             R = so3_exp(f * tilt * turn) @ R_now
@@ -437,13 +439,11 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 T_peg = peg_pose()
             except TrackerLost:
                 return
-            turn = np.cross(T_peg[:3, 2], [0.0, 0.0, 1.0])
-            tilt = float(np.arctan2(np.linalg.norm(turn), T_peg[2, 2]))
+            turn, tilt = _turn_to_upright(T_peg[:3, 2])
             if tilt < SET_DOWN_PIVOT_DONE_RAD:
                 return
-            corners = peg_corners @ T_peg[:3, :3].T + T_peg[:3, 3]
-            c = corners[np.argmin(corners[:, 2])]
-            R = so3_exp(min(SET_DOWN_PIVOT_STEP_RAD, tilt) * turn / np.linalg.norm(turn))
+            c = lowest_corner(T_peg)
+            R = so3_exp(min(SET_DOWN_PIVOT_STEP_RAD, tilt) * turn)
             T = cart.T_cmd()
             p = c + R @ (T[:3, 3] - c)
             p[2] += float(np.clip(table_z - SET_DOWN_PIVOT_PRESS_M - c[2], -0.002, 0.002))
@@ -564,6 +564,13 @@ def _redetect(tracker: PoseTracker, names: list[str]) -> bool:
         return True
     found = reinitialize(names)
     return all(found.get(n, False) for n in names)
+
+
+def _turn_to_upright(axis: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """The unit world axis and the angle (rad) of the turn that takes axis to the vertical."""
+    turn = np.cross(axis, [0.0, 0.0, 1.0])
+    angle = float(np.arctan2(np.linalg.norm(turn), axis[2]))
+    return turn / max(float(np.linalg.norm(turn)), 1e-12), angle
 
 
 def _tilt_deg(T_world_peg: NDArray[np.float64]) -> float:
