@@ -188,3 +188,33 @@ def test_measure_render_ms(scene: tuple[mujoco.MjModel, mujoco.MjData]) -> None:
     model, _ = scene
     ms = measure_render_ms(model, "front", n=3)
     assert 0.0 < ms < 1000.0
+
+
+def test_depth_noise_is_uncorrelated_between_neighbours_and_ticks(
+    scene: tuple[mujoco.MjModel, mujoco.MjData],
+) -> None:
+    # Frames take their noise as windows of one fixed sample sequence (cheap); that must still
+    # look like fresh independent noise at every pixel and every tick.
+    model, data = scene
+    _place(model, data, wall=_wall_at(0.8))
+    clock = _Clock()
+    with SimCamera(model, data, "front", clock, seed=5) as cam:
+        errs = []
+        for tick in range(3):
+            clock.t = tick / 30.0
+            d = cam.latest_frame().depth_m[60:-60, 80:-80].astype(np.float64)
+            errs.append(np.where(d > 0, d - 0.8, np.nan))
+    a, b = errs[0], errs[1]
+
+    def corr(x: np.ndarray, y: np.ndarray) -> float:
+        ok = np.isfinite(x) & np.isfinite(y)
+        return float(np.corrcoef(x[ok], y[ok])[0, 1])
+
+    assert abs(corr(a[:, 1:], a[:, :-1])) < 0.02  # horizontal neighbours
+    assert abs(corr(a[1:], a[:-1])) < 0.02  # vertical neighbours
+    assert abs(corr(a, b)) < 0.02  # the same pixel one tick later
+    assert abs(corr(a, errs[2])) < 0.02
+    # ... and with the error the model predicts at every tick.
+    sigma = float(cam.depth_noise.sigma_quantised_m(0.8))
+    for e in errs:
+        assert np.nanstd(e) == pytest.approx(sigma, rel=0.1)

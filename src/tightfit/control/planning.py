@@ -31,6 +31,8 @@ TABLE_MARGIN_M = 0.01
 DEFAULT_PLAN_TIME_S = 0.5
 SIMPLIFY_STEPS = 40  # shortcut attempts: more buys little and costs Python collision checks
 INTERPOLATED_STATES = 40
+SEGMENT_CHECK_STEP_RAD = 0.02  # collision checks along a straight move: at most this far apart (rad)
+SEARCH_CHECK_STEP_RAD = 0.005  # ... and along the sampling planner's edges (joint-space distance)
 
 
 class PlanningError(RuntimeError):
@@ -121,6 +123,10 @@ class JointPlanner:
             return path
         ss = og.SimpleSetup(self.space)
         ss.setStateValidityChecker(lambda s: bool(self.is_valid(np.array([s[i] for i in range(DOF)]))))
+        # OMPL's default edge check, every 1 % of the joint space's extent (0.13 rad here), and
+        # even every 0.02 rad let a path cut 0.02 rad through the corner of the planning test's wall.
+        si = ss.getSpaceInformation()
+        si.setStateValidityCheckingResolution(SEARCH_CHECK_STEP_RAD / self.space.getMaximumExtent())
         start, goal = self.space.allocState(), self.space.allocState()
         for i in range(DOF):
             start[i], goal[i] = float(q_start[i]), float(q_goal[i])
@@ -140,7 +146,7 @@ class JointPlanner:
         return out
 
     def _segment_valid(self, a: NDArray, b: NDArray) -> bool:
-        n = max(2, int(np.ceil(np.max(np.abs(b - a)) / 0.02)))
+        n = max(2, int(np.ceil(np.max(np.abs(b - a)) / SEGMENT_CHECK_STEP_RAD)))
         return all(self.is_valid(a + t * (b - a)) for t in np.linspace(0.0, 1.0, n))
 
     def plan_to_pose(self, q_start: NDArray[np.float64], T_world_flange: NDArray[np.float64],

@@ -57,15 +57,19 @@ def crop_window_for(T_cam_obj: NDArray, model: ObjectModel, K: CameraIntrinsics,
 def crop_observed(rgb: NDArray, depth_m: NDArray, window: CropWindow,
                   n: int = CROP_PX) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
     """Resample a window of an RGB-D frame to n x n (nearest pixel; 0 depth outside the image)."""
-    uu, vv = window.sample_grid(n)
-    ui = np.rint(uu).astype(np.int64)
-    vi = np.rint(vv).astype(np.int64)
+    # The window is axis-aligned, so the sampled columns and rows are separable: index with
+    # one row vector and one column vector instead of an n x n grid of pixel coordinates.
+    s = (np.arange(n) + 0.5) * window.side_px / n - window.side_px / 2.0
+    ui = np.rint(window.u + s).astype(np.int64)
+    vi = np.rint(window.v + s).astype(np.int64)
     h, w = depth_m.shape
-    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    uc, vc = np.clip(ui, 0, w - 1), np.clip(vi, 0, h - 1)
-    rgb_c = np.where(inside[..., None], rgb[vc, uc], 0).astype(np.uint8)
-    d_c = np.where(inside, depth_m[vc, uc], 0).astype(np.float32)
-    return rgb_c, d_c
+    inside = ((vi >= 0) & (vi < h))[:, None] & ((ui >= 0) & (ui < w))[None, :]
+    rows, cols = np.clip(vi, 0, h - 1)[:, None], np.clip(ui, 0, w - 1)[None, :]
+    rgb_c = rgb[rows, cols]
+    d_c = depth_m[rows, cols].astype(np.float32)
+    rgb_c[~inside] = 0
+    d_c[~inside] = 0.0
+    return rgb_c.astype(np.uint8, copy=False), d_c
 
 
 class PriorRenderer:

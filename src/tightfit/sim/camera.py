@@ -20,7 +20,6 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ndtri
 
 from tightfit.robot.interfaces import Camera, CameraIntrinsics, RGBDFrame
 from tightfit.rendering import metric_depth
@@ -113,20 +112,27 @@ class DepthNoiseModel:
     def apply(self, depth_m: NDArray[np.floating], rng: np.random.Generator) -> NDArray[np.float32]:
         """A noisy float32 sensor reading of the true depth image depth_m (0 = no surface)."""
         true = np.asarray(depth_m, dtype=np.float32)
-        valid = true > 0
-        # float32 throughout: this runs on 0.3 M pixels 30 times a simulated second.
+        # float32 and in place throughout: this runs on 0.3 M pixels 30 times a simulated second.
         k = np.float32(self.subpixel_disparity_px / (self.native_focal_px * self.baseline_m))
-        noisy = true + (k * true * true) * _standard_normal(rng, true.shape)
+        noisy = true * true
+        noisy *= k
+        noisy *= _noise_window(_standard_normal_pool(), rng, true.shape)
+        noisy += true
         # The sensor reports integer multiples of the depth unit.
         unit = np.float32(self.depth_unit_m)
-        noisy = np.rint(noisy * (np.float32(1.0) / unit)) * unit
-        valid &= (noisy >= self.min_depth_m) & (noisy <= self.max_depth_m)
+        noisy *= np.float32(1.0) / unit
+        np.rint(noisy, out=noisy)
+        noisy *= unit
+        valid = true > 0
+        valid &= noisy >= self.min_depth_m
+        valid &= noisy <= self.max_depth_m
         # Stereo matching fails near depth edges (occlusion, mixed windows), now and then anywhere.
-        u = rng.random(true.shape, dtype=np.float32)  # one draw decides both kinds of dropout
+        u = _noise_window(_uniform_pool(), rng, true.shape)  # one draw decides both kinds of dropout
         edge = self.edge_mask(true)
         valid &= ~(edge & (u < self.edge_drop_probability))
         valid &= ~(~edge & (u < self.random_dropout_rate))
-        return np.where(valid, noisy, np.float32(0.0)).astype(np.float32, copy=False)
+        noisy[~valid] = 0.0
+        return noisy
 
 
 @dataclass(frozen=True)
@@ -139,34 +145,51 @@ class RgbNoiseModel:
         """A noisy copy of the 8-bit RGB image."""
         if self.sigma_levels <= 0:
             return rgb.copy()
-        table = _gaussian_quantiles(float(self.sigma_levels))
-        idx = rng.integers(0, 256, size=rgb.shape, dtype=np.uint8)
-        out = rgb.astype(np.int16) + np.take(table, idx)
-        return np.clip(out, 0, 255).astype(np.uint8)
+        out = rgb.astype(np.int16)
+        # Rounding the noise to levels is exact: rint(rgb + n) == rgb + rint(n) for integer rgb.
+        out += _noise_window(_gaussian_levels_pool(float(self.sigma_levels)), rng, rgb.shape)
+        np.clip(out, 0, 255, out=out)
+        return out.astype(np.uint8)
 
 
-# Gaussian noise by table look-up: a random integer indexes equiprobable quantiles of N(0, 1),
-# i.e. inverse-CDF sampling on a grid. It is ~4x faster than rng.standard_normal on 0.3-0.9 M
-# pixels a frame, which matters at 30 frames per simulated second; the tails are cut at ~4.3
-# sigma (16-bit table) or ~2.9 sigma (8-bit), which a depth or an 8-bit image hardly notices.
+# Noise by window: each frame's noise is a window, at a random offset, of one long fixed sequence
+# of independent samples drawn once per process. Drawing 0.3-0.9 M fresh samples a frame cost
+# ~4 ms of the ~20 ms a simulated frame took (profile of a learned trial); a window costs nothing.
+# Within a frame the samples are independent; two frames share values only shifted by the
+# difference of their offsets (2.1 M of them), a pattern no tracker or sensor statistic sees.
+NOISE_POOL_SIZE = 1 << 21  # > 640 x 480 x 3 samples of the largest (RGB) frame
+_NOISE_POOL_SEED = 20261217
+
+
+def _noise_window(pool: NDArray, rng: np.random.Generator, shape: tuple[int, ...]) -> NDArray:
+    """A read-only (shape) view of pool at an offset drawn from rng."""
+    n = math.prod(shape)
+    if n > len(pool):
+        raise ValueError(f"a frame of {n} samples needs a noise pool larger than {len(pool)}")
+    start = int(rng.integers(0, len(pool) - n + 1))
+    return pool[start:start + n].reshape(shape)
+
+
+def _fixed_pool(draw: Callable[[np.random.Generator], NDArray]) -> NDArray:
+    pool = draw(np.random.default_rng(_NOISE_POOL_SEED))
+    pool.flags.writeable = False
+    return pool
+
+
 @functools.lru_cache(maxsize=1)
-def _normal_quantiles_16bit() -> NDArray[np.float32]:
-    """65536 equiprobable quantiles of N(0, 1), rescaled to unit std."""
-    q = ndtri((np.arange(65536) + 0.5) / 65536.0)
-    return (q / q.std()).astype(np.float32)
+def _standard_normal_pool() -> NDArray[np.float32]:
+    return _fixed_pool(lambda g: g.standard_normal(NOISE_POOL_SIZE, dtype=np.float32))
 
 
-def _standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> NDArray[np.float32]:
-    """Standard-normal float32 samples (table look-up, see above)."""
-    return np.take(_normal_quantiles_16bit(), rng.integers(0, 65536, size=shape, dtype=np.uint16))
+@functools.lru_cache(maxsize=1)
+def _uniform_pool() -> NDArray[np.float32]:
+    return _fixed_pool(lambda g: g.random(NOISE_POOL_SIZE, dtype=np.float32))
 
 
-@functools.lru_cache(maxsize=8)
-def _gaussian_quantiles(sigma: float) -> NDArray[np.int16]:
-    """256 equiprobable quantiles of N(0, sigma^2) (std rescaled to sigma), rounded to levels."""
-    # Rounding the noise is exact: rint(rgb + n) == rgb + rint(n) for integer rgb.
-    q = ndtri((np.arange(256) + 0.5) / 256.0)
-    return np.rint(q * (sigma / q.std())).astype(np.int16)
+@functools.lru_cache(maxsize=4)
+def _gaussian_levels_pool(sigma: float) -> NDArray[np.int16]:
+    """N(0, sigma^2) samples rounded to whole intensity levels."""
+    return _fixed_pool(lambda g: np.rint(g.standard_normal(NOISE_POOL_SIZE) * sigma).astype(np.int16))
 
 
 # --- scene building and calibration -------------------------------------------------------------
