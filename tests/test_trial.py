@@ -96,7 +96,9 @@ def test_a_peg_lost_in_the_hand_is_set_down_detected_again_and_inserted() -> Non
     r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=factory)
     names = [name for name, _ in r.phases]
     assert made[0].redetected >= 1 and "recover" in names
-    assert names.count("grasp") == 2  # started over from a new grasp
+    # Started over from a new grasp (on some machines' numerics the second spiral times out and
+    # a third grasp inserts: traced on an AMD EPYC, 235.9 s)
+    assert names.count("grasp") >= 2 and names[names.index("recover") + 1] == "grasp"
     assert r.success, r.reason
 
 
