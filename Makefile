@@ -7,7 +7,10 @@ APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libosmesa6 libusb-1.0-0
 
 .PHONY: setup demo demo-workcell test test-slow bench clean
 
-$(VENV)/.installed: pyproject.toml
+# constraints.txt pins every dependency to the versions the results were measured with: trial
+# outcomes are chaotic in the numerics, and a fresh install would otherwise take the newest
+# numpy, scipy or OMPL.
+$(VENV)/.installed: pyproject.toml constraints.txt
 	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then echo "installing Debian packages:$$missing"; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
@@ -15,7 +18,7 @@ $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q -c constraints.txt -e ".[dev]"
 	touch $@
 
 setup: $(VENV)/.installed

@@ -327,3 +327,29 @@ def test_controller_never_reads_ground_truth(monkeypatch) -> None:
     assert callers, "the spy saw nothing: the test would pass vacuously"
     assert not [c for c in callers if "/tightfit/control/" in c], callers
     assert all(c.endswith(("sim/oracle_tracker.py", "experiments/trial.py")) for c in callers), callers
+
+
+def test_a_traced_trial_is_the_same_trial_and_its_trace_shows_the_insertion(tmp_path) -> None:
+    import csv
+
+    plain = run_trial("large_circle", seed=1, tracker="oracle")
+    traced = run_trial("large_circle", seed=1, tracker="oracle", trace=tmp_path / "t.csv")
+    assert (traced.success, traced.reason, traced.total_s, traced.hand_actions) == (
+        plain.success, plain.reason, plain.total_s, plain.hand_actions)
+    rows = list(csv.DictReader((tmp_path / "t.csv").open()))
+    assert (tmp_path / "t.png").stat().st_size > 10_000
+    assert len(rows) == pytest.approx(traced.total_s / 0.1, abs=3)
+    assert [r["phase"] for r in rows][-1] == traced.phases[-1][0]
+    # The oracle's estimate is the truth (of its latest 30 Hz frame); the peg starts on the table,
+    # is carried over the rim, and ends seated.
+    assert float(np.median([float(r["tracked_error_mm"]) for r in rows])) < 0.5
+    assert float(rows[0]["above_rim_mm"]) < 0 < max(float(r["above_rim_mm"]) for r in rows)
+    assert float(rows[-1]["above_rim_mm"]) == pytest.approx(-traced.depth_mm, abs=0.05)
+    assert int(rows[len(rows) // 2]["finger_contacts"]) > 0  # held midway
+
+
+def test_a_trace_must_be_a_csv_file(tmp_path) -> None:
+    from tightfit.experiments.trace import write_trace
+
+    with pytest.raises(ValueError, match=r"\.csv"):
+        write_trace([{"t_s": 0.0}], tmp_path / "t.json")

@@ -81,13 +81,19 @@ def run(
     seed: int = typer.Option(0),
     tracker: str = typer.Option("learned", help="learned | icp | oracle (ground truth, an upper bound) | noise5 | noise10"),
     video: Optional[pathlib.Path] = typer.Option(None, help="write a video of the trial (.mp4 or .gif)"),
+    trace: Optional[pathlib.Path] = typer.Option(
+        None, help="write the trial's trace (.csv, every 0.1 s: true and tracked peg pose, phase, "
+                   "hand) and its plot (.png beside it)"),
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:
     """Run one insertion trial (Algorithm 1) and print its result."""
     from tightfit.experiments.trial import run_trial
 
+    if trace is not None and trace.suffix.lower() != ".csv":
+        typer.echo(f"error: --trace must name a .csv file, got {trace.name!r}", err=True)
+        raise typer.Exit(2)
     try:
-        result = run_trial(object, seed, tracker=tracker, video=video)
+        result = run_trial(object, seed, tracker=tracker, video=video, trace=trace)
     except ValueError as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2)
@@ -98,8 +104,9 @@ def run(
         for k in ("task", "seed", "tracker", "success", "reason", "planning_s", "total_s", "wall_s", "hand_actions",
                   "depth_mm", "tilt_deg"):
             typer.echo(f"{k:>13}: {d[k]}")
-    if video is not None:
-        typer.echo(f"wrote {video}", err=True)  # stderr: --json output stays one JSON document
+    for path in (video, trace, trace and trace.with_suffix(".png")):
+        if path is not None:
+            typer.echo(f"wrote {path}", err=True)  # stderr: --json output stays one JSON document
 
 
 @app.command()

@@ -102,9 +102,11 @@ def track_every_frame(wc: Workcell, tracker) -> None:
 
 def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned", profile: Profile | None = None,
               clearance_m: float = 0.25e-3, config: InsertionConfig | None = None, video=None,
-              workcell_overrides: dict | None = None, tracker_factory=None) -> TrialResult:
+              workcell_overrides: dict | None = None, tracker_factory=None, trace=None) -> TrialResult:
     """Run one trial. workcell_overrides: extra WorkcellConfig fields (e.g. a fixed hole_pose);
-    tracker_factory(wc) replaces the named tracker (tests use it for scripted failures)."""
+    tracker_factory(wc) replaces the named tracker (tests use it for scripted failures).
+    trace: a .csv path: write the trial's trace there, every 0.1 s of sim time, and its plot
+    beside it (experiments/trace.py; a noise wrapper's trace shows the pose under the noise)."""
     t_wall = time.perf_counter()
     cfg = config or default_config(task)
     wc = Workcell(WorkcellConfig(peg=task, profile=profile, seed=seed, clearance_m=clearance_m,
@@ -132,6 +134,12 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     peg = PegModel(profile=wc.config.peg_profile, height_m=PEG_HEIGHT_M, hole_depth_m=HOLE_DEPTH_M,
                    hole_clearance_m=clearance_m, peg_name=wc.peg_name, hole_name=wc.hole_name)
     planning_s, log = 0.0, EventLog()  # the log keeps what was done when a failure ends the trial
+    recorder = None
+    if trace is not None:
+        from tightfit.experiments.trace import TRACE_PERIOD_S, TraceRecorder
+
+        recorder = TraceRecorder(wc, trk, log)
+        wc.add_observer(recorder, TRACE_PERIOD_S)
     try:
         out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg, log=log)
         reason = out.reason
@@ -165,6 +173,11 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         reason = "drop"
     if writer is not None:
         writer.close()
+    if recorder is not None:
+        from tightfit.experiments.trace import write_trace
+
+        recorder()  # the final state
+        write_trace(recorder.rows, trace)
     result = TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=success,
                          reason="success" if success else reason, planning_s=round(planning_s, 4),
                          total_s=round(wc.clock.now(), 2), wall_s=round(time.perf_counter() - t_wall, 2),
