@@ -163,6 +163,12 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # The tracked peg in the flange frame: how it hangs in the hand now.
         return np.linalg.inv(flange_seen()) @ peg_pose()
 
+    def plan_around_held_peg(T_flange_peg: NDArray[np.float64]) -> None:
+        # The planner keeps the peg, hanging in the hand as T_flange_peg, off the table and hole.
+        planner.scene.tool_spheres = base_spheres + [
+            ((T_flange_peg @ [0.0, 0.0, z, 1.0])[:3], peg.profile.max_width_m / 2 + 0.005)
+            for z in np.linspace(0.0, peg.height_m, 4)]
+
     def attempt(T_peg_table: NDArray[np.float64]) -> InsertionOutcome:
         nonlocal T_flange_peg_held
         # --- grasp along pi_1 and lift -----------------------------------------------------
@@ -263,9 +269,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         if not _plausible_hang(T_flange_peg, peg.height_m):
             T_flange_peg = _translate(0.0, 0.0, NOMINAL_HANG_M + peg.height_m) @ np.diag([1.0, -1.0, -1.0, 1.0])
         T_flange_peg_held = T_flange_peg
-        planner.scene.tool_spheres = base_spheres + [
-            ((T_flange_peg @ [0.0, 0.0, z, 1.0])[:3], peg.profile.max_width_m / 2 + 0.005)
-            for z in np.linspace(0.0, peg.height_m, 4)]
+        plan_around_held_peg(T_flange_peg)
         # Match the hole's yaw now, high above everything, while the peg is upright: the hand
         # cannot turn it about the vertical, and a large wrist turn later would sweep it around.
         log.phase("align_yaw", clock.now())
@@ -392,6 +396,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         R_now = cart.T_cmd()[:3, :3]
         turn, tilt = _turn_to_upright(axis)
         table_z = lowest_corner_z(T_peg_table)
+        # Plan around the peg as it hangs now: the spheres of the hang at the grasp reached below
+        # a peg that had slipped up and over in the fingers and put every set-down pose "in the
+        # table" (traced, learned triangle seed 4: the hand let go 7 cm above the table instead).
+        plan_around_held_peg(T_fp)
         for f in (0.0, 0.5, 1.0) if pivot else (1.0, 0.5, 0.0):  # the pivot stands up what is left
             R = so3_exp(f * tilt * turn) @ R_now
             # Flange where the peg, hanging as T_fp, stands over its spot, lowest corner 1 cm up.
