@@ -89,9 +89,6 @@ def run(
     """Run one insertion trial (Algorithm 1) and print its result."""
     from tightfit.experiments.trial import run_trial
 
-    if trace is not None and trace.suffix.lower() != ".csv":
-        typer.echo(f"error: --trace must name a .csv file, got {trace.name!r}", err=True)
-        raise typer.Exit(2)
     try:
         result = run_trial(object, seed, tracker=tracker, video=video, trace=trace)
     except ValueError as err:

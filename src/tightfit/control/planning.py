@@ -83,7 +83,9 @@ class JointPlanner:
             bounds.setLow(i, float(kinematics.lower[i]))
             bounds.setHigh(i, float(kinematics.upper[i]))
         self.space.setBounds(bounds)
-        self.space.setLongestValidSegmentFraction(0.004)  # ~0.045 rad checks: no tunnelling past 6 cm spheres
+        # Edge checks of the sampling planner: 0.004 of the extent (0.05 rad) still let the wall test's
+        # shortcut path cut 0.02 rad through the wall's corner (OMPL's default is 0.01, 0.13 rad).
+        self.space.setLongestValidSegmentFraction(SEARCH_CHECK_STEP_RAD / self.space.getMaximumExtent())
         self.last_planning_time_s = 0.0
 
     def spheres(self, q: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
@@ -123,10 +125,6 @@ class JointPlanner:
             return path
         ss = og.SimpleSetup(self.space)
         ss.setStateValidityChecker(lambda s: bool(self.is_valid(np.array([s[i] for i in range(DOF)]))))
-        # OMPL's default edge check, every 1 % of the joint space's extent (0.13 rad here), and
-        # even every 0.02 rad let a path cut 0.02 rad through the corner of the planning test's wall.
-        si = ss.getSpaceInformation()
-        si.setStateValidityCheckingResolution(SEARCH_CHECK_STEP_RAD / self.space.getMaximumExtent())
         start, goal = self.space.allocState(), self.space.allocState()
         for i in range(DOF):
             start[i], goal[i] = float(q_start[i]), float(q_goal[i])

@@ -58,11 +58,17 @@ class TraceRecorder:
         })
 
 
-def write_trace(rows: list[dict], path: str | pathlib.Path) -> list[pathlib.Path]:
-    """Write the trace as CSV at path and a plot beside it (same name, .png); returns both paths."""
+def check_trace_path(path: str | pathlib.Path) -> pathlib.Path:
+    """The trace's path, refused unless it names a .csv file (checked before a trial runs)."""
     path = pathlib.Path(path)
     if path.suffix.lower() != ".csv":
         raise ValueError(f"trace file must end in .csv, got {path.name!r}")
+    return path
+
+
+def write_trace(rows: list[dict], path: str | pathlib.Path) -> list[pathlib.Path]:
+    """Write the trace as CSV at path and a plot beside it (same name, .png); returns both paths."""
+    path = check_trace_path(path)
     if not rows:
         raise ValueError("empty trace: the trial recorded no rows")
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -108,6 +108,10 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     trace: a .csv path: write the trial's trace there, every 0.1 s of sim time, and its plot
     beside it (experiments/trace.py; a noise wrapper's trace shows the pose under the noise)."""
     t_wall = time.perf_counter()
+    if trace is not None:
+        from tightfit.experiments.trace import check_trace_path
+
+        check_trace_path(trace)  # before the trial, not after minutes of it
     cfg = config or default_config(task)
     wc = Workcell(WorkcellConfig(peg=task, profile=profile, seed=seed, clearance_m=clearance_m,
                                  **(workcell_overrides or {})))

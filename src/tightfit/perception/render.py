@@ -36,9 +36,13 @@ class CropWindow:
     v: float
     side_px: float
 
+    def sample_offsets(self, n: int = CROP_PX) -> NDArray:
+        """Offsets (px) of the n output pixel centres from the window's centre, along u or v."""
+        return (np.arange(n) + 0.5) * self.side_px / n - self.side_px / 2.0
+
     def sample_grid(self, n: int = CROP_PX) -> tuple[NDArray, NDArray]:
         """Image coordinates (u, v) of the n x n output pixel centres."""
-        s = (np.arange(n) + 0.5) * self.side_px / n - self.side_px / 2.0
+        s = self.sample_offsets(n)
         return np.meshgrid(self.u + s, self.v + s)
 
 
@@ -59,7 +63,7 @@ def crop_observed(rgb: NDArray, depth_m: NDArray, window: CropWindow,
     """Resample a window of an RGB-D frame to n x n (nearest pixel; 0 depth outside the image)."""
     # The window is axis-aligned, so the sampled columns and rows are separable: index with
     # one row vector and one column vector instead of an n x n grid of pixel coordinates.
-    s = (np.arange(n) + 0.5) * window.side_px / n - window.side_px / 2.0
+    s = window.sample_offsets(n)
     ui = np.rint(window.u + s).astype(np.int64)
     vi = np.rint(window.v + s).astype(np.int64)
     h, w = depth_m.shape
