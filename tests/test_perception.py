@@ -600,3 +600,75 @@ def test_icp_surface_normals_from_the_render_grid_lie_along_the_box_faces():
     best = np.max(normals @ face_n.T, axis=1)  # cosine to the nearest face normal
     assert np.mean(best > np.cos(np.radians(2.0))) > 0.9
     assert np.min(best) > np.cos(np.radians(50.0))
+
+
+def test_surface_samples_of_a_hole_block_lie_on_its_exposed_surface_only():
+    """The round hole's 64 wall boxes overlap (each runs past its short edge by a wall
+    thickness): most of their faces lie inside the solid ring of the wall, where no camera sees
+    them. Samples must come from the exposed surface only (none inside the ring), while a
+    prism's samples are drawn as before (nothing of it is hidden)."""
+    from tightfit.geometry.profiles import get_profile
+    from tightfit.sim.objects import HoleSpec, wall_offset_m
+    from tightfit.sim.tracking_models import hole_model, peg_model
+
+    hole = HoleSpec(get_profile("large_circle"))
+    inner_r = float(np.max(np.linalg.norm(hole.profile.offset(wall_offset_m(hole.profile, hole.clearance_m)), axis=1)))
+    t, depth = hole.wall_thickness_m, hole.depth_m
+    m = hole_model("large_circle")
+    pts, normals = m.sample_surface(4000, np.random.default_rng(0))
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    in_ring = (r > inner_r + 5e-4) & (r < inner_r + t - 5e-4) & (pts[:, 2] > 5e-4) & (pts[:, 2] < depth - 5e-4)
+    assert len(pts) == 4000 and not in_ring.any(), int(in_ring.sum())
+    everything, _ = m.sample_surface(4000, np.random.default_rng(0), exposed_only=False)
+    r = np.hypot(everything[:, 0], everything[:, 1])
+    assert np.mean((r > inner_r + 5e-4) & (r < inner_r + t - 5e-4)
+                   & (everything[:, 2] > 5e-4) & (everything[:, 2] < depth - 5e-4)) > 0.2  # the faces are there
+    peg = peg_model("pear")
+    a, b = peg.sample_surface(500, np.random.default_rng(1)), peg.sample_surface(500, np.random.default_rng(1), exposed_only=False)
+    assert np.array_equal(a[0], b[0])
+
+
+@pytest.mark.parametrize("task", ["large_circle", "pear"])
+def test_initial_pose_of_a_hole_is_not_pulled_toward_the_camera(task):
+    """A noiseless view: the fit lands on the hole within 0.35 mm. Fitted to every face of the
+    mesh, hidden ones too, it settled 0.8-0.9 mm toward the camera on every seed."""
+    from tightfit.perception.init_pose import InitialPoseEstimator
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    for seed in (0, 1):
+        wc = Workcell(WorkcellConfig(peg=task, seed=seed, camera_noise=False))
+        try:
+            cam = wc.camera
+            est = InitialPoseEstimator(list(workcell_models(task))).estimate(cam.latest_frame(), cam.intrinsics,
+                                                                            cam.T_world_cam)
+            err = est[wc.hole_name].T_world_obj[:3, 3] - wc.ground_truth().T_world_hole()[:3, 3]
+            assert np.linalg.norm(err) < 0.35e-3, (seed, err * 1e3)
+        finally:
+            wc.close()
+
+
+def test_icp_tracking_of_a_noiseless_static_peg_and_hole_is_unbiased(monkeypatch):
+    """Three seconds of ICP tracking on a noiseless view keep the standing peg and its hole within
+    0.1 mm. Nearest-point pairs alone (no projective refinement) drifted 0.3-0.4 mm toward the
+    camera: beside a crease, observed points pair with the other face's model points."""
+    from tightfit.experiments.trial import make_tracker, track_every_frame
+    from tightfit.perception import icp
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    def errors_mm(refine_iterations):
+        monkeypatch.setattr(icp, "PROJECTIVE_REFINE_ITERATIONS", refine_iterations)
+        wc = Workcell(WorkcellConfig(peg="large_circle", seed=0, camera_noise=False))
+        try:
+            gt = wc.ground_truth()
+            trk = make_tracker("icp", wc)
+            track_every_frame(wc, trk)
+            wc.clock.sleep(3.0)
+            cur = trk.current_poses()
+            return [float(np.linalg.norm(cur[n].T_world_obj[:3, 3] - T[:3, 3])) * 1e3
+                    for n, T in ((wc.peg_name, gt.T_world_peg()), (wc.hole_name, gt.T_world_hole()))]
+        finally:
+            wc.close()
+
+    assert max(errors_mm(icp.PROJECTIVE_REFINE_ITERATIONS)) < 0.1
+    assert max(errors_mm(0)) > 0.2  # the test sees the bias it guards against

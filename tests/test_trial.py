@@ -346,6 +346,12 @@ def test_a_traced_trial_is_the_same_trial_and_its_trace_shows_the_insertion(tmp_
     assert float(rows[0]["above_rim_mm"]) < 0 < max(float(r["above_rim_mm"]) for r in rows)
     assert float(rows[-1]["above_rim_mm"]) == pytest.approx(-traced.depth_mm, abs=0.05)
     assert int(rows[len(rows) // 2]["finger_contacts"]) > 0  # held midway
+    # What the controller saw of the peg's offset from the hole's axis is the truth here too.
+    seen = np.array([[float(r[k]) for k in ("off_x_mm", "off_y_mm", "tracked_off_x_mm", "tracked_off_y_mm")]
+                     for r in rows])
+    assert float(np.median(np.abs(seen[:, :2] - seen[:, 2:]))) < 0.5
+    assert max(abs(float(r[k])) for r in rows for k in ("hole_error_x_mm", "hole_error_y_mm")) < 0.05
+    assert all(float(r["yaw_error_deg"]) == 0.0 for r in rows)  # a circle fits at any yaw
 
 
 def test_a_trace_must_be_a_csv_file(tmp_path) -> None:

@@ -11,6 +11,8 @@ import pathlib
 
 import numpy as np
 
+from tightfit.geometry.insertion import rotational_symmetry_order, yaw_error_rad
+
 TRACE_PERIOD_S = 0.1
 FIELDS = (
     "t_s", "phase",
@@ -18,6 +20,10 @@ FIELDS = (
     "peg_tilt_deg", "tracked_tilt_deg",  # peg axis from the world's vertical: true, tracked
     "tracked_error_mm", "confidence", "lost",  # tracker against the truth
     "above_rim_mm", "off_axis_mm",  # true peg bottom above the hole's rim, and off its axis
+    "off_x_mm", "off_y_mm",  # the true offset from the axis, in the hole's frame
+    "tracked_off_x_mm", "tracked_off_y_mm",  # that offset as the controller sees it (tracked peg, tracked hole)
+    "yaw_error_deg", "tracked_yaw_error_deg",  # peg yaw from the hole's, modulo the outline's symmetry
+    "hole_error_x_mm", "hole_error_y_mm",  # the tracked hole's position error (world)
     "finger_contacts", "hand_cmd_rad",  # hand geoms touching the peg; mean tendon command
 )
 
@@ -33,12 +39,18 @@ class TraceRecorder:
         self._wc, self._tracker, self._log = workcell, tracker, log
         self._gt = workcell.ground_truth()
         self.rows: list[dict] = []
+        self._symmetry = rotational_symmetry_order(workcell.config.peg_profile)
 
     def __call__(self, _wc=None) -> None:
         gt, wc = self._gt, self._wc
         T_peg = gt.T_world_peg()
         T_hole_peg = gt.T_hole_peg()
-        est = self._tracker.current_poses().get(wc.peg_name)
+        T_hole = gt.T_world_hole()
+        seen = self._tracker.current_poses()
+        est, est_hole = seen.get(wc.peg_name), seen.get(wc.hole_name)
+        seen_yaw = (np.degrees(yaw_error_rad(est.T_world_obj[:3, :3], est_hole.T_world_obj[:3, :3], self._symmetry))
+                    if est and est_hole else None)
+        seen_off = (np.linalg.inv(est_hole.T_world_obj) @ est.T_world_obj)[:2, 3] * 1e3 if est and est_hole else None
         self.rows.append({
             "t_s": round(float(wc.clock.now()), 3),
             "phase": self._log.phases[-1][0] if self._log.phases else "",
@@ -53,6 +65,15 @@ class TraceRecorder:
             "lost": int(est.lost) if est else "",
             "above_rim_mm": round(-gt.insertion_depth_m() * 1e3, 2),
             "off_axis_mm": round(float(np.hypot(T_hole_peg[0, 3], T_hole_peg[1, 3])) * 1e3, 2),
+            "off_x_mm": round(T_hole_peg[0, 3] * 1e3, 2),
+            "off_y_mm": round(T_hole_peg[1, 3] * 1e3, 2),
+            "tracked_off_x_mm": round(float(seen_off[0]), 2) if seen_off is not None else "",
+            "tracked_off_y_mm": round(float(seen_off[1]), 2) if seen_off is not None else "",
+            "yaw_error_deg": round(float(np.degrees(yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3],
+                                                                   self._symmetry))), 2),
+            "tracked_yaw_error_deg": round(float(seen_yaw), 2) if seen_yaw is not None else "",
+            "hole_error_x_mm": round(float(est_hole.T_world_obj[0, 3] - T_hole[0, 3]) * 1e3, 2) if est_hole else "",
+            "hole_error_y_mm": round(float(est_hole.T_world_obj[1, 3] - T_hole[1, 3]) * 1e3, 2) if est_hole else "",
             "finger_contacts": sum(1 for c in gt.contacts_of(wc.peg_name) if c[1].startswith("hand/")),
             "hand_cmd_rad": round(float(np.mean(wc.hand.commanded())), 3),
         })
@@ -96,9 +117,12 @@ def plot_trace(rows: list[dict], png: str | pathlib.Path, title: str = "") -> No
     fig, ax = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
     ax[0].plot(t, col("peg_tilt_deg"), label="true")
     ax[0].plot(t, col("tracked_tilt_deg"), "--", label="tracked")
-    ax[0].set_ylabel("peg tilt from vertical (deg)")
+    ax[0].plot(t, col("yaw_error_deg"), lw=0.8, label="yaw off the hole's, true")
+    ax[0].plot(t, col("tracked_yaw_error_deg"), ":", lw=0.8, label="yaw off, tracked")
+    ax[0].set_ylabel("tilt from vertical, yaw (deg)")
     ax[1].plot(t, col("above_rim_mm"), label="peg bottom above rim")
     ax[1].plot(t, col("off_axis_mm"), label="off the hole's axis")
+    ax[1].plot(t, np.hypot(col("tracked_off_x_mm"), col("tracked_off_y_mm")), ":", label="off the axis, tracked")
     ax[1].set_ylabel("mm")
     ax[1].set_yscale("symlog", linthresh=1.0)
     ax[2].plot(t, col("tracked_error_mm"), label="tracker position error (mm)")

@@ -123,6 +123,8 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
         motion = inv(np.asarray(r.transformation))
+        if PROJECTIVE_REFINE_ITERATIONS:
+            motion = _projective_refine(motion, model_pts, normals, frame.depth_m, K, c, m.radius_m)
         if remap_degenerate:
             motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m)
         if held_axis is not None:
@@ -280,6 +282,48 @@ def _drop_explained_by(obs: NDArray, others, renderer: PriorRenderer, m: ObjectM
 
 MAX_ICP_STEP_M = 0.015  # choice: more than any tracked object moves in one frame (1/30 s)
 MAX_ICP_STEP_RAD = float(np.radians(10.0))
+
+
+# choice: Gauss-Newton steps of the projective refinement (0: off) and its robust cut-off
+PROJECTIVE_REFINE_ITERATIONS = 4
+PROJECTIVE_TUKEY_M = 0.002
+
+
+def _projective_refine(motion: NDArray, model_pts: NDArray, normals: NDArray, depth_m: NDArray, K,
+                       centre: NDArray, radius_m: float) -> NDArray:
+    """ICP's motion refined by point-to-plane steps against the observed pixel each moved model
+    point projects to (projective association). Nearest-point pairs are biased where a face
+    meets another: observed points beside a crease pair with the other face's model points, and
+    the fit settled 0.3-0.4 mm off, toward the camera, on a noiseless view of a standing peg or
+    a hole. Pairs along one camera ray meet on the same face; points hidden (fingers in front)
+    or off the object (background behind) are cut off by the robust weight."""
+    h, w = depth_m.shape
+    for _ in range(PROJECTIVE_REFINE_ITERATIONS):
+        R, t = motion[:3, :3], motion[:3, 3]
+        p, n = model_pts @ R.T + t, normals @ R.T
+        iu, iv = np.rint(K.fx * p[:, 0] / p[:, 2] + K.cx).astype(np.int64), np.rint(K.fy * p[:, 1] / p[:, 2] + K.cy).astype(np.int64)
+        ok = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+        p, n, iu, iv = p[ok], n[ok], iu[ok], iv[ok]
+        z = depth_m[iv, iu].astype(np.float64)
+        o = np.stack([(iu - K.cx) / K.fx * z, (iv - K.cy) / K.fy * z, z], axis=1)
+        r = np.einsum("ij,ij->i", n, p - o)
+        keep = (z > 0) & (np.abs(r) < PROJECTIVE_TUKEY_M)
+        if keep.sum() < 30:
+            return motion
+        p, n, r = p[keep], n[keep], r[keep]
+        wt = (1.0 - (r / PROJECTIVE_TUKEY_M) ** 2) ** 2
+        q = p - (R @ centre + t)  # about the object's centre, rotation scaled by its size
+        J = np.hstack([np.cross(q, n) / radius_m, n])
+        H = J.T @ (J * wt[:, None])
+        H += 1e-6 * np.trace(H) * np.eye(6)  # directions the view does not fix stay where they are
+        xi = -np.linalg.solve(H, J.T @ (wt * r))
+        dR = so3_exp(xi[:3] / radius_m)
+        c_now = R @ centre + t
+        step = make_T(dR, xi[3:] + c_now - dR @ c_now)
+        motion = step @ motion
+        if np.linalg.norm(xi) < 1e-6:
+            break
+    return motion
 
 
 def _register(source, target, estimation):

@@ -63,11 +63,15 @@ class InitialPoseEstimator:
         self.models = models
         self.config = config
         rng = np.random.default_rng(config.seed)
-        self._model_clouds = {}
+        self._model_clouds, self._exposed_clouds = {}, {}
         for m in models:
-            pts, normals = m.sample_surface(6000, rng)
-            pc = to_o3d(pts, normals).voxel_down_sample(config.voxel_m)
-            self._model_clouds[m.name] = pc
+            # The search fits every face of the mesh, as it always has (fitted to the exposed
+            # surface alone, the pear's and triangle's holes were found turned 20-180 deg on
+            # some seeds); the last polish fits the exposed surface only (see sample_surface).
+            pts, normals = m.sample_surface(6000, rng, exposed_only=False)
+            self._model_clouds[m.name] = to_o3d(pts, normals).voxel_down_sample(config.voxel_m)
+            pts, normals = m.sample_surface(6000, np.random.default_rng([config.seed, 1]))
+            self._exposed_clouds[m.name] = to_o3d(pts, normals).voxel_down_sample(config.voxel_m)
 
     def estimate(self, frame: RGBDFrame, K: CameraIntrinsics, T_world_cam: NDArray) -> dict[str, InitResult]:
         """World poses of the models found in this frame (success=False where none fits)."""
@@ -169,6 +173,10 @@ class InitialPoseEstimator:
                     results.append(refine(np.linalg.inv(T_try)))
         best = max(results, key=lambda x: x[0])
         _, T_model_world, fit, rmse = best
+        for dist in (cfg.icp_distance_m, cfg.fit_inlier_m):
+            r = reg.registration_icp(src, self._exposed_clouds[m.name], dist, T_model_world,
+                                     reg.TransformationEstimationPointToPlane(), reg.ICPConvergenceCriteria(max_iteration=20))
+            T_model_world = np.asarray(r.transformation)
         T_world_obj = np.linalg.inv(T_model_world)
         lowest = float(np.min(transform(T_world_obj, m.vertices) @ n + d0))  # before any snap onto the plane
         if cfg.upright:

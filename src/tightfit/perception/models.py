@@ -6,6 +6,7 @@ their size and refused.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,22 +87,67 @@ class ObjectModel:
     def diameter_m(self) -> float:
         return 2.0 * self.radius_m
 
-    def sample_surface(self, n: int, rng: np.random.Generator | None = None) -> tuple[NDArray, NDArray]:
-        """n points (object frame) uniformly on the surface, with their outward face normals."""
+    def _outside(self, points: NDArray) -> NDArray[np.bool_]:
+        """Whether each point lies outside the solid: the winding number summed over the mesh's
+        connected parts, each only where the point is inside that part's bounding box (a closed
+        part adds nothing outside itself)."""
+        w = np.zeros(len(points))
+        for tri, lo, hi in self._parts:
+            near = np.all((points >= lo) & (points <= hi), axis=1)
+            if near.any():
+                w[near] += winding_numbers(points[near], tri)
+        return np.abs(w) < 0.5
+
+    @functools.cached_property
+    def _parts(self) -> list[tuple[NDArray, NDArray, NDArray]]:
+        """(triangles, box low, box high) of each connected part of the mesh."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        f = self.faces
+        edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
+        graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(len(self.vertices),) * 2)
+        _, label = connected_components(graph, directed=False)
+        parts = []
+        for k in np.unique(label[f[:, 0]]):
+            tri = self.vertices[f[label[f[:, 0]] == k]]
+            pts = tri.reshape(-1, 3)
+            parts.append((tri, pts.min(axis=0) - 1e-9, pts.max(axis=0) + 1e-9))
+        return parts
+
+    def sample_surface(self, n: int, rng: np.random.Generator | None = None,
+                       exposed_only: bool = True) -> tuple[NDArray, NDArray]:
+        """n points (object frame) uniformly on the exposed surface, with their outward face normals.
+
+        A mesh built of overlapping closed parts (a hole block's wall boxes and floor) also has
+        faces inside the solid, which no camera sees: points there are left out (a step off them
+        along the normal lands inside the solid) and drawn again, unless not exposed_only (every
+        face). Fitted against observed points, those faces had pulled every round hole's initial
+        estimate ~0.9 mm toward the camera."""
         rng = rng or np.random.default_rng(0)
         tri = self.vertices[self.faces]
         cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         area = np.linalg.norm(cross, axis=1)
         keep = area > 0
         tri, cross, area = tri[keep], cross[keep], area[keep]
-        idx = rng.choice(len(tri), size=n, p=area / area.sum())
-        r1, r2 = rng.random(n), rng.random(n)
-        s = np.sqrt(r1)
-        a, b, c = 1 - s, s * (1 - r2), s * r2
-        t = tri[idx]
-        pts = a[:, None] * t[:, 0] + b[:, None] * t[:, 1] + c[:, None] * t[:, 2]
-        normals = cross[idx] / area[idx, None]
-        return pts, normals
+        pts, normals = np.empty((0, 3)), np.empty((0, 3))
+        share = 1.0  # of the drawn points, the share found exposed so far
+        for _ in range(10):  # each round draws enough for what is still missing
+            missing = n - len(pts)
+            m = int(np.ceil(missing / share * 1.1)) if share < 1.0 else missing
+            idx = rng.choice(len(tri), size=m, p=area / area.sum())
+            r1, r2 = rng.random(m), rng.random(m)
+            s = np.sqrt(r1)
+            a, b, c = 1 - s, s * (1 - r2), s * r2
+            t = tri[idx]
+            p = a[:, None] * t[:, 0] + b[:, None] * t[:, 1] + c[:, None] * t[:, 2]
+            nrm = cross[idx] / area[idx, None]
+            out = self._outside(p + EXPOSED_STEP_M * nrm) if exposed_only else np.ones(m, dtype=bool)
+            share = max(float(out.mean()), 0.01)
+            pts, normals = np.vstack([pts, p[out]])[:n], np.vstack([normals, nrm[out]])[:n]
+            if len(pts) == n:
+                return pts, normals
+        raise PerceptionError(f"model {self.name!r}: too little of the surface is exposed to sample")
 
 
 def box_mesh(half_size: NDArray, centre: NDArray, R: NDArray | None = None) -> tuple[NDArray, NDArray]:
@@ -130,3 +176,22 @@ def merge_meshes(parts: list[tuple[NDArray, NDArray]]) -> tuple[NDArray, NDArray
         faces.append(np.asarray(f) + off)
         off += len(v)
     return np.vstack(verts), np.vstack(faces)
+
+
+EXPOSED_STEP_M = 2e-4  # off a face by this much: outside the solid if the face is exposed
+
+
+def winding_numbers(points: NDArray, triangles: NDArray, chunk: int = 256) -> NDArray[np.float64]:
+    """Generalised winding number of each point w.r.t. a triangle soup (F, 3, 3): ~0 outside a
+    closed mesh, +-1 inside it, +-k inside k overlapping closed parts (solid angles summed,
+    van Oosterom and Strackee's formula)."""
+    out = np.empty(len(points))
+    for i in range(0, len(points), chunk):
+        d = triangles[None, :, :, :] - points[i:i + chunk, None, None, :]  # (m, F, 3, 3)
+        a, b, c = d[:, :, 0], d[:, :, 1], d[:, :, 2]
+        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
+        det = np.einsum("mfi,mfi->mf", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("mfi,mfi->mf", a, b) * lc + np.einsum("mfi,mfi->mf", b, c) * la
+               + np.einsum("mfi,mfi->mf", c, a) * lb)
+        out[i:i + chunk] = np.sum(2.0 * np.arctan2(det, den), axis=1) / (4 * np.pi)
+    return out
