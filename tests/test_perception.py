@@ -650,7 +650,7 @@ def test_initial_pose_of_a_hole_is_not_pulled_toward_the_camera(task):
 
 def test_icp_tracking_of_a_noiseless_static_peg_and_hole_is_unbiased(monkeypatch):
     """Three seconds of ICP tracking on a noiseless view keep the standing peg and its hole within
-    0.1 mm. Nearest-point pairs alone (no projective refinement) drifted 0.3-0.4 mm toward the
+    0.1 mm. Nearest-point pairs alone (no projective refinement) drifted 0.2-0.5 mm toward the
     camera: beside a crease, observed points pair with the other face's model points."""
     from tightfit.experiments.trial import make_tracker, track_every_frame
     from tightfit.perception import icp

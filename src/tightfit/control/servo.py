@@ -203,8 +203,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      yaw_search_after_s: float = 20.0, yaw_search_period_s: float = 30.0,
                      yaw_search_in_m: float = 0.003, resume_when_straight: bool = False,
                      hover_when_tilted: bool = False, grip_command: NDArray | None = None,
-                     max_grip_offset_rad: float = float("inf"), xy_smoothing_s: float = 0.0,
-                     hover_share: float = 0.0) -> bool:
+                     max_grip_offset_rad: float = float("inf")) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -236,10 +235,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     (traced, rectangle seed 4: straightened to 0.4 deg 3 mm in, pulled out, and on the rim it
     turned 18 deg in yaw and slipped). hover_when_tilted: a peg on the rim tilted past
     backout_tilt hovers (and straightens) for up to another max_hover_s once that is spent.
-    xy_smoothing_s: the hover decision and the centring act on the tracked xy offset averaged
-    (exponentially) over about this long, not on one frame's (0: one frame's). hover_share: once
-    max_hover_s is spent, the hover budget grows by this share of the spiral's time, so a peg
-    pressed on the rim off the hole is lifted, now and then, to be centred again (0: never).
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
@@ -259,8 +254,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
-    xy_smooth = None  # the tracked xy offset from the hole's axis (hole frame), averaged
-    smooth_a = 1.0 if xy_smoothing_s <= 0 else min(1.0, action_s / xy_smoothing_s)
     while ctx.clock.now() - t0 < timeout_s:
         T_peg, T_hole = ctx.poses()
         T_hole_peg = np.linalg.inv(T_hole) @ T_peg
@@ -287,9 +280,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         # slide it across. Once it has entered, the hole holds it centred: keep pushing (an
         # xy reading near the threshold must not lift a peg that is going in), unless it has
         # tilted so far that it can only wedge: then back out to the rim and straighten it.
-        xy_now = T_hole_peg[:2, 3]
-        xy_smooth = xy_now.copy() if xy_smooth is None or entered else xy_smooth + smooth_a * (xy_now - xy_smooth)
-        xy_err = float(np.hypot(*xy_smooth))
+        xy_err = float(np.hypot(*T_hole_peg[:2, 3]))
         tilt = float(np.arccos(np.clip(T_peg[:3, 2] @ T_hole[:3, 2], -1.0, 1.0)))
         now = ctx.clock.now()
         if entered or tilt < slipped_tilt_rad:
@@ -318,8 +309,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         # the rim from 4 to 14 deg in the fingers (traced, rectangle seed 0), so it hovers on, on a
         # budget of its own (a hand that cannot straighten it hovered a trial away: rectangle 1).
         tilted_hover = hover_when_tilted and not entered and tilt > backout_tilt_rad and tilted_hover_s < max_hover_s
-        hover_budget = max_hover_s + hover_share * (now - t0)
-        hover = not entered and (xy_err > hover_xy_m or tilt > hover_tilt_rad) and hovered_s < hover_budget
+        hover = not entered and (xy_err > hover_xy_m or tilt > hover_tilt_rad) and hovered_s < max_hover_s
         if tilted_hover and not hover:
             tilted_hover_s += action_s
         hover = hover or tilted_hover
@@ -349,7 +339,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                 # A peg caught tilted on the rim does not turn: the servo winds on, until a finger
                 # lets go of it (traced, rectangle seed 4: thumb at 0, fingers 0.7 rad past grip).
                 base = np.clip(base, grip_command - max_grip_offset_rad, grip_command + max_grip_offset_rad)
-        e_world = T_hole[:3, :2] @ xy_smooth
+        e_world = T_hole[:3, :2] @ T_hole_peg[:2, 3]
         # Inside the hole the walls hold it centred: steps on a noisy xy reading would only push
         # the peg sideways against them, and a sideways push on the hand tilts it into a wedge.
         step_xy = -centring_gain * e_world[:2] * float(not entered or backing_out)

@@ -294,7 +294,7 @@ def _projective_refine(motion: NDArray, model_pts: NDArray, normals: NDArray, de
     """ICP's motion refined by point-to-plane steps against the observed pixel each moved model
     point projects to (projective association). Nearest-point pairs are biased where a face
     meets another: observed points beside a crease pair with the other face's model points, and
-    the fit settled 0.3-0.4 mm off, toward the camera, on a noiseless view of a standing peg or
+    the fit settled 0.2-0.5 mm off, toward the camera, on a noiseless view of a standing peg or
     a hole. Pairs along one camera ray meet on the same face; points hidden (fingers in front)
     or off the object (background behind) are cut off by the robust weight."""
     h, w = depth_m.shape

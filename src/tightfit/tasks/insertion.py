@@ -55,8 +55,6 @@ class InsertionConfig:
     spiral_yaw_search_rad: float = 0.0
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
-    spiral_xy_smoothing_s: float = 0.0  # hover and centre on the tracked xy offset averaged over this long (0: a frame's)
-    spiral_hover_share: float = 0.0  # past spiral_max_hover_s, hover budget grows by this share of spiral time
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
     # A back-out that began tilted stops once the peg reads upright inside the hole, and pushes on
     spiral_resume_when_straight: bool = True
