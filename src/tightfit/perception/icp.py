@@ -312,13 +312,13 @@ def _projective_refine(motion: NDArray, model_pts: NDArray, normals: NDArray, de
             return motion
         p, n, r = p[keep], n[keep], r[keep]
         wt = (1.0 - (r / PROJECTIVE_TUKEY_M) ** 2) ** 2
-        q = p - (R @ centre + t)  # about the object's centre, rotation scaled by its size
+        c_now = R @ centre + t
+        q = p - c_now  # about the object's centre, rotation scaled by its size
         J = np.hstack([np.cross(q, n) / radius_m, n])
         H = J.T @ (J * wt[:, None])
         H += 1e-6 * np.trace(H) * np.eye(6)  # directions the view does not fix stay where they are
         xi = -np.linalg.solve(H, J.T @ (wt * r))
         dR = so3_exp(xi[:3] / radius_m)
-        c_now = R @ centre + t
         step = make_T(dR, xi[3:] + c_now - dR @ c_now)
         motion = step @ motion
         if np.linalg.norm(xi) < 1e-6:

@@ -149,15 +149,16 @@ class InitialPoseEstimator:
             t = base - R @ np.array([m.centre[0], m.centre[1], lowest])
             T_world_obj = make_T(R, t)
             candidates.append(np.linalg.inv(T_world_obj))
+        def icp(T0, target, distances):
+            # Point-to-plane ICP, coarse to fine: one stage per correspondence distance.
+            for dist in distances:
+                r = reg.registration_icp(src, target, dist, T0, reg.TransformationEstimationPointToPlane(),
+                                         reg.ICPConvergenceCriteria(max_iteration=20))
+                T0 = r.transformation
+            return r
+
         def refine(T0):
-            r = reg.registration_icp(src, tgt, 2.5 * cfg.icp_distance_m, T0, reg.TransformationEstimationPointToPlane(),
-                                     reg.ICPConvergenceCriteria(max_iteration=20))
-            r = reg.registration_icp(src, tgt, cfg.icp_distance_m, r.transformation,
-                                     reg.TransformationEstimationPointToPlane(),
-                                     reg.ICPConvergenceCriteria(max_iteration=20))
-            r = reg.registration_icp(src, tgt, cfg.fit_inlier_m, r.transformation,
-                                     reg.TransformationEstimationPointToPlane(),
-                                     reg.ICPConvergenceCriteria(max_iteration=20))
+            r = icp(T0, tgt, (2.5 * cfg.icp_distance_m, cfg.icp_distance_m, cfg.fit_inlier_m))
             score = r.fitness - r.inlier_rmse / cfg.fit_inlier_m * 0.1
             return (score, np.asarray(r.transformation), r.fitness, r.inlier_rmse)
 
@@ -173,10 +174,8 @@ class InitialPoseEstimator:
                     results.append(refine(np.linalg.inv(T_try)))
         best = max(results, key=lambda x: x[0])
         _, T_model_world, fit, rmse = best
-        for dist in (cfg.icp_distance_m, cfg.fit_inlier_m):
-            r = reg.registration_icp(src, self._exposed_clouds[m.name], dist, T_model_world,
-                                     reg.TransformationEstimationPointToPlane(), reg.ICPConvergenceCriteria(max_iteration=20))
-            T_model_world = np.asarray(r.transformation)
+        T_model_world = np.asarray(icp(T_model_world, self._exposed_clouds[m.name],
+                                       (cfg.icp_distance_m, cfg.fit_inlier_m)).transformation)
         T_world_obj = np.linalg.inv(T_model_world)
         lowest = float(np.min(transform(T_world_obj, m.vertices) @ n + d0))  # before any snap onto the plane
         if cfg.upright:
