@@ -44,6 +44,13 @@ class InitConfig:
     # behind the arm).
     table_margin_m: float = 0.03
     upright: bool = True
+    # A fit is marked down by this much per unit of its see-through fraction (free_space_violation):
+    # fitness alone cannot tell a partial view's right pose from one that fits the seen face with
+    # a face the camera could not see (traced: a triangle seen edge-on past the open fingers, fitted
+    # 60 deg and 13 mm off at fitness 1.0, three re-detections of four).
+    free_space_weight: float = 1.0
+    free_space_tol_m: float = 0.004  # depth noise at ~0.7 m plus the fit's own error
+    behind_shift: float = 0.5  # upright starts also this many radii behind the seen points' centre
     seed: int = 0
 
 
@@ -91,6 +98,12 @@ class InitialPoseEstimator:
             n, d0 = -n, -d0
         P = np.asarray(pc.points)
         h = P @ n + d0
+        T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=float))
+
+        def see_through(name: str, T_world_obj: NDArray) -> float:
+            return free_space_violation(np.asarray(self._exposed_clouds[name].points), T_cam_world @ T_world_obj,
+                                        frame.depth_m, K, cfg.free_space_tol_m)
+
         keep = (h > cfg.min_height_m) & (h < cfg.max_height_m)
         objects = to_o3d(P[keep])
         labels = np.asarray(objects.cluster_dbscan(cfg.cluster_eps_m, 8))
@@ -105,7 +118,8 @@ class InitialPoseEstimator:
                 full = float(np.linalg.norm(np.ptp(m.vertices, axis=0)))
                 if not (0.35 * full <= extent <= (1.0 + cfg.size_tolerance) * full):
                     continue  # not this object (the hand, another object)
-                T, fit, rmse, lowest = self._fit(m, cl, n, d0)
+                view_dir = cl.mean(axis=0) - np.asarray(T_world_cam, dtype=float)[:3, 3]
+                T, fit, rmse, lowest = self._fit(m, cl, n, d0, see_through, view_dir / np.linalg.norm(view_dir))
                 if lowest > cfg.max_float_m:
                     continue
                 fits.append((fit - rmse / cfg.fit_inlier_m * 0.1, m.name, ci, T, fit, rmse))
@@ -121,8 +135,11 @@ class InitialPoseEstimator:
                 out[m.name] = InitResult(m.name, np.eye(4), 0.0, np.inf, False)
         return out
 
-    def _fit(self, m: ObjectModel, cluster: NDArray, n: NDArray, d0: float) -> tuple[NDArray, float, float, float]:
-        """(world pose, fitness, rmse, height of the fit's lowest point above the plane)."""
+    def _fit(self, m: ObjectModel, cluster: NDArray, n: NDArray, d0: float,
+             see_through=None, view_dir: NDArray | None = None) -> tuple[NDArray, float, float, float]:
+        """(world pose, fitness, rmse, height of the fit's lowest point above the plane).
+        see_through(name, T_world_obj): the fraction of the posed model the camera sees past;
+        view_dir: the camera's viewing direction at the cluster (world frame)."""
         o3d = open3d()
         cfg = self.config
         reg = o3d.pipelines.registration
@@ -144,11 +161,17 @@ class InitialPoseEstimator:
         lowest = float(m.vertices[:, 2].min())
         xy_c = cluster.mean(axis=0)
         base = xy_c - n * (xy_c @ n + d0)  # cluster centre dropped onto the plane
-        for yaw in np.linspace(0, 2 * np.pi, cfg.yaw_candidates, endpoint=False):
-            R = R_up @ _rz(yaw)
-            t = base - R @ np.array([m.centre[0], m.centre[1], lowest])
-            T_world_obj = make_T(R, t)
-            candidates.append(np.linalg.inv(T_world_obj))
+        # The seen points are the object's near side: its centre lies further along the view.
+        bases = [base]
+        if view_dir is not None:
+            away = view_dir - (view_dir @ n) * n
+            away /= max(float(np.linalg.norm(away)), 1e-9)
+            bases.append(base + away * cfg.behind_shift * m.radius_m)
+        for b in bases:
+            for yaw in np.linspace(0, 2 * np.pi, cfg.yaw_candidates, endpoint=False):
+                R = R_up @ _rz(yaw)
+                t = b - R @ np.array([m.centre[0], m.centre[1], lowest])
+                candidates.append(np.linalg.inv(make_T(R, t)))
         def icp(T0, target, distances):
             # Point-to-plane ICP, coarse to fine: one stage per correspondence distance.
             for dist in distances:
@@ -160,6 +183,8 @@ class InitialPoseEstimator:
         def refine(T0):
             r = icp(T0, tgt, (2.5 * cfg.icp_distance_m, cfg.icp_distance_m, cfg.fit_inlier_m))
             score = r.fitness - r.inlier_rmse / cfg.fit_inlier_m * 0.1
+            if see_through is not None:
+                score -= cfg.free_space_weight * see_through(m.name, np.linalg.inv(r.transformation))
             return (score, np.asarray(r.transformation), r.fitness, r.inlier_rmse)
 
         results = sorted((refine(T0) for T0 in candidates), key=lambda x: -x[0])
@@ -181,6 +206,25 @@ class InitialPoseEstimator:
         if cfg.upright:
             T_world_obj = _snap_upright(T_world_obj, m, n, d0)
         return T_world_obj, float(fit), float(rmse), lowest
+
+
+def free_space_violation(pts_obj: NDArray, T_cam_obj: NDArray, depth_m: NDArray, K, tol_m: float) -> float:
+    """The fraction of the object's surface points (posed by T_cam_obj) at whose pixel the camera
+    sees a surface more than tol_m behind the point: there the camera sees through where the
+    object would be, so it is not there. A point behind what the camera sees (its own far side,
+    fingers in front) is no evidence either way; pixels with no depth do not count."""
+    p = pts_obj @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]
+    p = p[p[:, 2] > 1e-3]
+    h, w = depth_m.shape
+    iu = np.rint(K.fx * p[:, 0] / p[:, 2] + K.cx).astype(np.int64)
+    iv = np.rint(K.fy * p[:, 1] / p[:, 2] + K.cy).astype(np.int64)
+    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+    z = np.zeros(len(p))
+    z[inside] = depth_m[iv[inside], iu[inside]]
+    seen = z > 0
+    if not seen.any():
+        return 0.0
+    return float(np.mean(z[seen] > p[seen, 2] + tol_m))
 
 
 def stands_on_table(cluster: NDArray, table: NDArray, n: NDArray, d0: float, margin_m: float) -> bool:
