@@ -1,6 +1,8 @@
 """Tracker pieces: SE(3) laws, models, prior renderer, wrappers, ICP, initial pose, bad input."""
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 import pytest
 
@@ -672,3 +674,54 @@ def test_icp_tracking_of_a_noiseless_static_peg_and_hole_is_unbiased(monkeypatch
 
     assert max(errors_mm(icp.PROJECTIVE_REFINE_ITERATIONS)) < 0.1
     assert max(errors_mm(0)) > 0.2  # the test sees the bias it guards against
+
+
+def test_redetection_of_a_peg_seen_past_the_open_fingers_is_not_turned():
+    """A recorded depth frame (0.1 mm steps) of a re-detection (learned triangle, seed 10): the triangle stands nearly edge-on to
+    the camera, a finger of the open hand in front of it. Its seen face also fits the model's far
+    face, 60 deg turned and 12 mm nearer the camera, at fitness 1.0: only the free-space check
+    (the camera sees the table through that pose's near faces) tells them apart. The test sees
+    what it guards: with the check and the shifted starts off, the fit is that turned one."""
+    from tightfit.geometry.insertion import rotational_symmetry_order, yaw_error_rad
+    from tightfit.perception.init_pose import InitConfig, InitialPoseEstimator
+    from tightfit.robot.interfaces import CameraIntrinsics, RGBDFrame
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.geometry.profiles import get_profile
+
+    z = np.load(pathlib.Path(__file__).parent / "data" / "redetect_triangle_past_fingers.npz")
+    w, h, fx, fy, cx, cy = z["K"]
+    K = CameraIntrinsics(int(w), int(h), fx, fy, cx, cy)
+    depth = z["depth_0p1mm"].astype(np.float32) * 1e-4
+    frame = RGBDFrame(rgb=np.zeros((*depth.shape, 3), np.uint8), depth_m=depth, time_s=0.0)
+    peg = [workcell_models("triangle")[0]]
+    symmetry = rotational_symmetry_order(get_profile("triangle"))
+    T_true = z["T_world_peg"]
+
+    def errors(config):
+        T = InitialPoseEstimator(peg, config).estimate(frame, K, z["T_world_cam"])[peg[0].name].T_world_obj
+        return (abs(np.degrees(yaw_error_rad(T[:3, :3], T_true[:3, :3], symmetry))),
+                np.linalg.norm(T[:3, 3] - T_true[:3, 3]) * 1e3)
+
+    yaw_deg, dist_mm = errors(InitConfig())
+    assert yaw_deg < 1.0 and dist_mm < 1.5, (yaw_deg, dist_mm)
+    yaw_deg, dist_mm = errors(InitConfig(free_space_weight=0.0, behind_shift=0.0))
+    assert yaw_deg > 30.0 and dist_mm > 5.0, (yaw_deg, dist_mm)
+
+
+def test_free_space_violation_counts_only_points_the_camera_sees_past():
+    """Points in front of the seen surface are seen through (not there); points behind it are
+    hidden by it (no evidence); pixels without depth do not count."""
+    from tightfit.perception.init_pose import free_space_violation
+
+    K = CameraIntrinsics(64, 48, 50.0, 50.0, 32.0, 24.0)
+    depth = np.full((48, 64), 1.0, np.float32)
+    depth[:, :32] = 0.0  # left half: no depth
+    xy = np.column_stack([np.linspace(-0.1, 0.3, 40), np.zeros(40)])
+    front = np.column_stack([xy * 0.9, np.full(40, 0.9)])
+    behind = np.column_stack([xy * 1.1, np.full(40, 1.1)])
+    right = np.rint(50.0 * xy[:, 0] + 32.0) >= 32  # the points that land on the right half
+    assert free_space_violation(front, np.eye(4), depth, K, 0.004) == 1.0
+    assert free_space_violation(behind, np.eye(4), depth, K, 0.004) == 0.0
+    mixed = np.vstack([front[right][:10], behind[right]])
+    assert free_space_violation(mixed, np.eye(4), depth, K, 0.004) == pytest.approx(10 / (10 + right.sum()))
+    assert free_space_violation(front[~right], np.eye(4), depth, K, 0.004) == 0.0
