@@ -119,10 +119,10 @@ class InitialPoseEstimator:
                 if not (0.35 * full <= extent <= (1.0 + cfg.size_tolerance) * full):
                     continue  # not this object (the hand, another object)
                 view_dir = cl.mean(axis=0) - np.asarray(T_world_cam, dtype=float)[:3, 3]
-                T, fit, rmse, lowest = self._fit(m, cl, n, d0, see_through, view_dir / np.linalg.norm(view_dir))
+                T, fit, rmse, lowest, score = self._fit(m, cl, n, d0, see_through, view_dir / np.linalg.norm(view_dir))
                 if lowest > cfg.max_float_m:
                     continue
-                fits.append((fit - rmse / cfg.fit_inlier_m * 0.1, m.name, ci, T, fit, rmse))
+                fits.append((score, m.name, ci, T, fit, rmse))
         fits.sort(key=lambda f: -f[0])
         out, used = {}, set()
         for score, name, ci, T, fit, rmse in fits:
@@ -136,8 +136,9 @@ class InitialPoseEstimator:
         return out
 
     def _fit(self, m: ObjectModel, cluster: NDArray, n: NDArray, d0: float,
-             see_through=None, view_dir: NDArray | None = None) -> tuple[NDArray, float, float, float]:
-        """(world pose, fitness, rmse, height of the fit's lowest point above the plane).
+             see_through=None, view_dir: NDArray | None = None) -> tuple[NDArray, float, float, float, float]:
+        """(world pose, fitness, rmse, height of the fit's lowest point above the plane, score: the
+        fitness less penalties for the rmse and the see-through fraction).
         see_through(name, T_world_obj): the fraction of the posed model the camera sees past;
         view_dir: the camera's viewing direction at the cluster (world frame)."""
         o3d = open3d()
@@ -198,14 +199,14 @@ class InitialPoseEstimator:
                     T_try[:3, 3] += sgn * cfg.shift_m * T_wo[:3, axis]
                     results.append(refine(np.linalg.inv(T_try)))
         best = max(results, key=lambda x: x[0])
-        _, T_model_world, fit, rmse = best
+        score, T_model_world, fit, rmse = best
         T_model_world = np.asarray(icp(T_model_world, self._exposed_clouds[m.name],
                                        (cfg.icp_distance_m, cfg.fit_inlier_m)).transformation)
         T_world_obj = np.linalg.inv(T_model_world)
         lowest = float(np.min(transform(T_world_obj, m.vertices) @ n + d0))  # before any snap onto the plane
         if cfg.upright:
             T_world_obj = _snap_upright(T_world_obj, m, n, d0)
-        return T_world_obj, float(fit), float(rmse), lowest
+        return T_world_obj, float(fit), float(rmse), lowest, float(score)
 
 
 def free_space_violation(pts_obj: NDArray, T_cam_obj: NDArray, depth_m: NDArray, K, tol_m: float) -> float:
