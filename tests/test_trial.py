@@ -159,6 +159,8 @@ def test_a_peg_that_fell_over_when_set_down_ends_the_trial_with_a_reason() -> No
     r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=_SeesThePegFallenOver)
     assert r.reason.startswith("aborted: the peg fell over"), r.reason
     assert not r.success and [name for name, _ in r.phases][-1] == "recover"  # no grasp at it
+    # The planning done before the abort is reported (it read 0.0 on every aborted trial).
+    assert 0.0 < r.planning_s < 0.5, r.planning_s
 
 
 def test_a_spiral_out_of_time_is_tried_again_from_a_fresh_grasp_while_time_is_left() -> None:

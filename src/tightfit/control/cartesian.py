@@ -32,12 +32,15 @@ ESCAPE_STEP_M = 0.03
 class CartesianArm:
     """Keeps the commanded joint configuration and moves the commanded flange pose."""
 
-    def __init__(self, arm: Arm, planner: JointPlanner | None = None):
+    def __init__(self, arm: Arm, planner: JointPlanner | None = None, log=None):
+        """log: an EventLog whose planning_s sums this arm's planning time too (it outlives an
+        insertion that ends in an exception)."""
         self.arm = arm
+        self.log = log
         self.kin = arm.nominal_model()
         self.planner = planner or JointPlanner(self.kin)
         self.q_cmd = np.asarray(arm.joint_positions(), dtype=float)
-        self.planning_time_s = 0.0  # summed over plan_to calls
+        self.planning_time_s = 0.0  # summed over plan_to calls, failed ones too
 
     def T_cmd(self) -> NDArray[np.float64]:
         """The commanded flange pose (in the nominal model's world)."""
@@ -116,8 +119,13 @@ class CartesianArm:
             if self.planner.is_valid(self.q_cmd):
                 break
             self.move_by([0.0, 0.0, ESCAPE_STEP_M], settle_s=0.1)
-        path = self.planner.plan(self.q_cmd, self._valid_goal(T_goal), time_limit_s)
-        self.planning_time_s += self.planner.last_planning_time_s
+        q_goal = self._valid_goal(T_goal)
+        try:
+            path = self.planner.plan(self.q_cmd, q_goal, time_limit_s)
+        finally:  # a failed plan took its time too
+            self.planning_time_s += self.planner.last_planning_time_s
+            if self.log is not None:
+                self.log.planning_s += self.planner.last_planning_time_s
         span = float(np.max(np.abs(path[-1] - path[0])))
         self.arm.execute(path, duration_s=max(0.5, span / JOINT_SPEED_RAD_S), settle_s=0.3)
         self.q_cmd = path[-1]

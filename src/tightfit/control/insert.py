@@ -138,12 +138,11 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                         + [peg.hole_depth_m / 2 + 0.005]))
     kin = arm.nominal_model()
     planner = JointPlanner(kin, PlanningScene(boxes=[hole_box]))
-    cart = CartesianArm(arm, planner)
+    log = log if log is not None else EventLog()
+    cart = CartesianArm(arm, planner, log=log)
     ctx = ServoContext(arm=cart, hand=hand, clock=clock, tracker=tracker, policy=policy,
                        peg=peg.peg_name, hole=peg.hole_name, T_peg_M=frame.T_peg_M(),
-                       hole_depth_m=peg.hole_depth_m, log=log if log is not None else EventLog(),
-                       any_yaw=fits_any_yaw(symmetry))
-    log = ctx.log
+                       hole_depth_m=peg.hole_depth_m, log=log, any_yaw=fits_any_yaw(symmetry))
 
     grasp_cmd = openhand.grasp_command(d_o, squeeze_rad=config.grasp_squeeze_rad)
     base_spheres = list(planner.scene.tool_spheres)
@@ -336,7 +335,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
                                   centring_gain=config.spiral_centring_gain,
                                   upright_gain_per_s=config.spiral_upright_gain_per_s,
-                                  upright_when_entered=config.spiral_upright_when_entered,
+                                  upright_inside_above_rad=config.spiral_upright_inside_above_rad,
                                   max_drag_m=config.spiral_max_drag_m,
                                   grip_command=grasp_cmd, max_grip_offset_rad=config.spiral_max_grip_offset_rad,
                                   resume_when_straight=config.spiral_resume_when_straight,

@@ -113,16 +113,20 @@ class JointPlanner:
 
     def plan(self, q_start: NDArray[np.float64], q_goal: NDArray[np.float64],
              time_limit_s: float = DEFAULT_PLAN_TIME_S) -> NDArray[np.float64]:
-        """A collision-free joint path (N x 7, start to goal); raises PlanningError."""
+        """A collision-free joint path (N x 7, start to goal); raises PlanningError. The time it
+        took, a failed call's too, is in last_planning_time_s."""
         t0 = time.perf_counter()
-        q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
+        try:
+            return self._plan(np.asarray(q_start, float), np.asarray(q_goal, float), time_limit_s)
+        finally:
+            self.last_planning_time_s = time.perf_counter() - t0
+
+    def _plan(self, q_start: NDArray[np.float64], q_goal: NDArray[np.float64], time_limit_s: float) -> NDArray[np.float64]:
         for name, q in (("start", q_start), ("goal", q_goal)):
             if not self.is_valid(q):
                 raise PlanningError(f"{name} configuration is in collision or outside the joint limits")
         if self._segment_valid(q_start, q_goal):  # the common case near the task: no search needed
-            path = np.linspace(q_start, q_goal, INTERPOLATED_STATES)
-            self.last_planning_time_s = time.perf_counter() - t0
-            return path
+            return np.linspace(q_start, q_goal, INTERPOLATED_STATES)
         ss = og.SimpleSetup(self.space)
         ss.setStateValidityChecker(lambda s: bool(self.is_valid(np.array([s[i] for i in range(DOF)]))))
         start, goal = self.space.allocState(), self.space.allocState()
@@ -132,16 +136,13 @@ class JointPlanner:
         ss.setPlanner(og.RRTConnect(ss.getSpaceInformation()))
         solved = ss.solve(time_limit_s)
         if not solved or not ss.haveExactSolutionPath():
-            self.last_planning_time_s = time.perf_counter() - t0
             raise PlanningError(f"RRTConnect found no path in {time_limit_s:.2f} s")
         # Shortcut by a fixed number of attempts, not a time budget: a time-bounded simplifier
         # returns a different path under load, and the trial would no longer repeat its seed.
         path = ss.getSolutionPath()
         ss.getPathSimplifier().reduceVertices(path, SIMPLIFY_STEPS)
         path.interpolate(INTERPOLATED_STATES)
-        out = np.array([[path.getState(k)[i] for i in range(DOF)] for k in range(path.getStateCount())])
-        self.last_planning_time_s = time.perf_counter() - t0
-        return out
+        return np.array([[path.getState(k)[i] for i in range(DOF)] for k in range(path.getStateCount())])
 
     def _segment_valid(self, a: NDArray, b: NDArray) -> bool:
         n = max(2, int(np.ceil(np.max(np.abs(b - a)) / SEGMENT_CHECK_STEP_RAD)))

@@ -34,6 +34,7 @@ class EventLog:
 
     hand_actions: int = 0
     arm_steps: int = 0
+    planning_s: float = 0.0  # motion planning time (wall), every call to the planner
     phases: list[tuple[str, float]] = field(default_factory=list)  # (name, start time s)
 
     def phase(self, name: str, t: float) -> None:
@@ -193,7 +194,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      upright_gain_per_s: float = 1.0, max_preload_m: float = 0.004,
                      hover_xy_m: float = 0.0001, hover_tilt_rad: float = np.radians(1.5),
                      entered_m: float = 0.0005, backout_tilt_rad: float = np.radians(4.0),
-                     max_hover_s: float = np.inf, stall_s: float = 6.0, upright_when_entered: bool = False,
+                     max_hover_s: float = np.inf, stall_s: float = 6.0,
+                     upright_inside_above_rad: float = float("inf"),
                      yaw_error: Callable[[NDArray, NDArray], float] | None = None,
                      yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5),
                      max_yaw_turn_rad: float = np.radians(10.0), seated_hold_s: float = 0.5,
@@ -216,8 +218,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     for stall_s is pulled back to the rim, straightened and tried again; the hand pulls only as
     far as the peg follows (a jammed peg that stays put would slide out of the fingers).
     Once the peg has entered, the hole walls align it: the arm stops centring it and the hand
-    stops servoing its tilt unless upright_when_entered (a tracker's degree of tilt error,
-    servoed to, wedges it at 0.25 mm).
+    stops servoing its tilt while it reads within upright_inside_above of upright (inf: at any
+    tilt; a tracker's degree of tilt error, servoed to, wedged pegs at 0.25 mm).
     Ends when the tracker sees the peg within seated_tol of full depth, inside the hole (within
     inside_xy of its axis, inside_tilt of upright), for seated_hold_s (True), or on timeout.
     The arm centres only as far as the peg follows the hand: the hand's commanded offset from the
@@ -332,7 +334,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             backout_rise -= dz
         commanded_descent += dz
         # Keep the peg upright with the hand while it goes down (the spiral rides on top).
-        if upright_when_entered or not entered or backing_out:
+        if not entered or backing_out or tilt > upright_inside_above_rad:
             w_palm = ctx.R_world_palm().T @ tilt_error(T_peg[:3, 2], T_hole[:3, 2])
             base = np.clip(base + ctx.policy.predict(upright_gain_per_s * w_palm[:2]) * action_s, lo, hi)
             if grip_command is not None:

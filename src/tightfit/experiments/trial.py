@@ -137,7 +137,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         writer = attach_video(wc, video, tracker=trk)
     peg = PegModel(profile=wc.config.peg_profile, height_m=PEG_HEIGHT_M, hole_depth_m=HOLE_DEPTH_M,
                    hole_clearance_m=clearance_m, peg_name=wc.peg_name, hole_name=wc.hole_name)
-    planning_s, log = 0.0, EventLog()  # the log keeps what was done when a failure ends the trial
+    log = EventLog()  # the log keeps what was done when a failure ends the trial
     recorder = None
     if trace is not None:
         from tightfit.experiments.trace import TRACE_PERIOD_S, TraceRecorder
@@ -147,7 +147,6 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     try:
         out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg, log=log)
         reason = out.reason
-        planning_s = out.planning_s
     except TrialTimeout:
         reason = "timeout"
     except TrackerLost as err:
@@ -165,6 +164,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     except Exception as err:  # a bug must not lose a sweep: record it
         reason = f"error: {type(err).__name__}: {err}"
         traceback.print_exc()
+    planning_s = log.planning_s  # kept by the log when a failure ends the trial too
     T_hp = gt.T_hole_peg()
     depth_m = gt.insertion_depth_m()
     tilt = gt.peg_tilt_rad()

@@ -74,7 +74,10 @@ class InsertionConfig:
     # -> 12/12 with the set-down regrip; 0.3 lost a small circle; 0.5 rather than 0.4 gave the
     # pear room to turn upright, oracle 59 -> 60/60).
     spiral_max_grip_offset_rad: float = 0.5
-    spiral_upright_when_entered: bool = False  # keep servoing tilt inside the hole (False: the walls align it)
+    # Inside the hole the hand servoes the peg's tilt only while it reads more than this (inf:
+    # never, the walls align it; 0: always). The fingers hold a peg's tilt against the walls: at
+    # 1.35 deg a rectangle wedged 14.8 mm in and stayed (traced, learned seed 0).
+    spiral_upright_inside_above_rad: float = float("inf")
     seated_tol_m: float = 0.001
     timeout_s: float = 300.0
 
