@@ -16,7 +16,7 @@ from tightfit.control.servo import (GraspSlipped, PegDropped, ServoContext, rota
 from tightfit.control.tracking import ObjectPose, TrackerLost
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
-from tightfit.robot.wam import WamKinematics, WamParams
+from tightfit.robot.wam import IKError, WamKinematics, WamParams
 from tightfit.geometry.insertion import tilt_about, yaw_error_rad
 from tightfit.perception.se3 import so3_exp
 
@@ -479,3 +479,25 @@ def test_plan_to_first_rises_out_of_a_start_the_planner_calls_in_collision() -> 
     goal[:3, 3] += [0.0, 0.15, 0.1]
     cart.plan_to(goal)
     np.testing.assert_allclose(cart.T_cmd()[:3, 3], goal[:3, 3], atol=1e-3)
+
+
+def test_spiral_goes_on_with_the_hand_where_the_arm_cannot_reach_its_step() -> None:
+    """The wrist at a joint limit (every arm step raises IKError for a while): the spiral does
+    not end there; the hand goes on spiralling and the arm holds, then follows again."""
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] -= [0, 0, 0.5]  # far below: never seated
+    ctx = _ctx(world)
+    move_to, held = ctx.arm.move_to, []
+
+    def at_a_limit(T, *args, **kwargs):
+        if 1.0 < world.clock.now() < 2.0:
+            held.append(world.arm.joint_positions())
+            raise IKError("IK target not reached", residual_mm=0.68)
+        move_to(T, *args, **kwargs)
+
+    ctx.arm.move_to = at_a_limit
+    assert not spiral_insertion(ctx, 0.001, timeout_s=3, amplitude_rad=0.02, period_s=2, descend_m_s=0.004)
+    assert len(held) >= 4 and world.clock.now() >= 3.0
+    assert all(np.allclose(q, held[0]) for q in held)  # the arm held while it could not step
+    assert not np.allclose(world.arm.joint_positions(), held[0])  # and stepped again after
+    assert ctx.log.hand_actions >= 14  # 0.2 s actions for 3 s, through the refused ones too

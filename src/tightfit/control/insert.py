@@ -594,7 +594,10 @@ def _align_yaw(ctx: ServoContext, symmetry: int, tol_rad: float = np.radians(0.3
             return
         T = ctx.arm.T_cmd()
         T[:3, :3] = rot_z(-e)[:3, :3] @ T[:3, :3]
-        ctx.arm.move_to(T, duration_s=max(0.5, abs(e) / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
+        try:
+            ctx.arm.move_to(T, duration_s=max(0.5, abs(e) / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
+        except IKError:
+            return  # the wrist cannot turn further: the spiral's yaw servo takes what is left
         ctx.log.arm_steps += 1
 
 

@@ -16,7 +16,7 @@ from tightfit.control.hand_policy import HandPolicy
 from tightfit.control.tracking import PoseTracker, poses_or_raise
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Clock, Hand
-from tightfit.robot.wam import rot_z
+from tightfit.robot.wam import IKError, rot_z
 
 
 class PegDropped(RuntimeError):
@@ -371,7 +371,15 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             yaw_step = float(np.clip(yaw_turned + yaw_step, -turn_max, turn_max)) - yaw_turned
             yaw_turned += yaw_step
             T_cmd[:3, :3] = rot_z(yaw_step)[:3, :3] @ T_cmd[:3, :3]
-        ctx.arm.move_to(T_cmd, block=False)
+        try:
+            ctx.arm.move_to(T_cmd, block=False)
+        except IKError:
+            # The wrist at a joint limit: the arm holds for this action and the hand's spiral goes
+            # on, instead of ending the trial (a learned rectangle ended "unreachable" at 250 s on a
+            # 0.68 mm IK residual; which move it was is not traced).
+            commanded_descent -= dz
+            if yaw_error is not None:
+                yaw_turned -= yaw_step
         ctx.hand.set_actuators(a, duration_s=action_s)
         ctx.log.hand_actions += 1
     return False
