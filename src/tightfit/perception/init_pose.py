@@ -87,7 +87,8 @@ class InitialPoseEstimator:
         pts_cam = backproject(frame.depth_m, K, cfg.stride)
         if len(pts_cam) < 1000:
             raise PerceptionError(f"depth frame has only {len(pts_cam)} valid points: nothing to estimate from")
-        pts = transform(np.asarray(T_world_cam, dtype=float), pts_cam)
+        T_world_cam = np.asarray(T_world_cam, dtype=float)
+        pts = transform(T_world_cam, pts_cam)
         pc = to_o3d(pts).voxel_down_sample(cfg.voxel_m)
         o3d.utility.random.seed(cfg.seed)
         plane, inliers = pc.segment_plane(cfg.plane_distance_m, 3, 500)
@@ -98,7 +99,7 @@ class InitialPoseEstimator:
             n, d0 = -n, -d0
         P = np.asarray(pc.points)
         h = P @ n + d0
-        T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=float))
+        T_cam_world = np.linalg.inv(T_world_cam)
 
         def see_through(name: str, T_world_obj: NDArray) -> float:
             return free_space_violation(np.asarray(self._exposed_clouds[name].points), T_cam_world @ T_world_obj,
@@ -118,8 +119,7 @@ class InitialPoseEstimator:
                 full = float(np.linalg.norm(np.ptp(m.vertices, axis=0)))
                 if not (0.35 * full <= extent <= (1.0 + cfg.size_tolerance) * full):
                     continue  # not this object (the hand, another object)
-                view_dir = cl.mean(axis=0) - np.asarray(T_world_cam, dtype=float)[:3, 3]
-                T, fit, rmse, lowest, score = self._fit(m, cl, n, d0, see_through, view_dir / np.linalg.norm(view_dir))
+                T, fit, rmse, lowest, score = self._fit(m, cl, n, d0, see_through, cl.mean(axis=0) - T_world_cam[:3, 3])
                 if lowest > cfg.max_float_m:
                     continue
                 fits.append((score, m.name, ci, T, fit, rmse))
@@ -140,7 +140,7 @@ class InitialPoseEstimator:
         """(world pose, fitness, rmse, height of the fit's lowest point above the plane, score: the
         fitness less penalties for the rmse and the see-through fraction).
         see_through(name, T_world_obj): the fraction of the posed model the camera sees past;
-        view_dir: the camera's viewing direction at the cluster (world frame)."""
+        view_dir: the camera's viewing direction at the cluster (world frame, any length)."""
         o3d = open3d()
         cfg = self.config
         reg = o3d.pipelines.registration
