@@ -172,6 +172,52 @@ def test_learned_tracker_catches_up_with_a_peg_turned_further_than_a_frame_step(
         wc.close()
 
 
+def test_a_turn_about_a_round_pegs_own_axis_is_not_a_jump():
+    """ICP turns a round peg about its own axis freely (the camera cannot see it); counted as a
+    jump, it threw away nearly every polish of a round peg on the table."""
+    from tightfit.perception.learned import POLISH_MAX_STEP_RAD, _moved_too_far
+    from tightfit.perception.se3 import make_T, so3_exp
+    from tightfit.sim.tracking_models import workcell_models
+
+    T0 = make_T(so3_exp([0.4, -0.2, 0.1]), [0.1, 0.0, 0.7])
+    circle, rectangle = workcell_models("small_circle")[0], workcell_models("rectangle")[0]
+    for m in (circle, rectangle):
+        c = T0[:3, :3] @ m.centre + T0[:3, 3]
+        for column, angle in ((2, 2.0 * POLISH_MAX_STEP_RAD), (0, 1.5 * POLISH_MAX_STEP_RAD)):
+            R = so3_exp(T0[:3, column] * angle)  # about the peg's own z, then its x
+            T1 = make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c)
+            own_axis = column == 2
+            assert _moved_too_far(T0, T1, m) == (not (own_axis and m.axis_symmetric)), (m.name, own_axis)
+
+
+@needs_weights
+def test_learned_tracker_polishes_a_round_peg_standing_on_the_table():
+    """The polish is kept frame after frame on a free round peg, started from the initial estimate
+    (with own-axis turns counted as jumps: 28 of 36 peg and hole polishes kept, 0.31 mm)."""
+    from tightfit.perception.init_pose import InitialPoseEstimator
+    from tightfit.perception.learned import LearnedTracker
+    from tightfit.perception.se3 import pose_error
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="small_circle", seed=11))
+    try:
+        peg, hole = workcell_models("small_circle")
+        gt, cam = wc.ground_truth(), wc.robot.camera
+        est = InitialPoseEstimator([peg, hole]).estimate(cam.latest_frame(), cam.intrinsics, cam.T_world_cam)
+        tr = LearnedTracker(cam, wc.robot.clock, [peg, hole], static=(hole.name,))
+        tr.initialize({n: r.T_world_obj for n, r in est.items()})
+        errors = []
+        for _ in range(30):
+            tr.spin(1 / 30)
+            p = tr.get_poses()[peg.name]
+            errors.append(pose_error(p.T_world_obj, gt.T_world_peg(), list(peg.symmetries), peg.axis_symmetric)[0])
+        assert tr.polish_kept >= 34, tr.polish_kept  # of 30 peg and 6 hole refinements
+        assert np.mean(errors) < 0.15e-3, np.mean(errors)
+    finally:
+        wc.close()
+
+
 def test_occluded_fraction_counts_only_surfaces_in_front():
     from tightfit.perception.tracker import occluded_fraction
 

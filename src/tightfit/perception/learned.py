@@ -118,7 +118,7 @@ class LearnedTracker(Tracker):
             name, T, win, _, _, o_d = it
             T_pred = T_cam_prev[name]
             if self.icp_polish:
-                if _moved_too_far(T_pred, T, self.models[name].centre):
+                if _moved_too_far(T_pred, T, self.models[name]):
                     # A network jump no object makes in a frame (fingers closing beside it). Only
                     # beside the polish: the network alone must be free to catch up after lagging.
                     T = T_pred
@@ -142,7 +142,7 @@ class LearnedTracker(Tracker):
                                        hold_weak_turn=HOLD_WEAK_TURN if self.is_carried(name) else 0.0)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
-                if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name].centre):
+                if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name]):
                     # Only a held peg is followed a bounded step (it snaps in the fingers); a free
                     # one jumps only when knocked, and stepping after such ICP answers on the table
                     # walked the tracked peg 14-35 mm off during a put-down (traced, small circle
@@ -184,6 +184,12 @@ class LearnedTracker(Tracker):
         return T_step if scores[1] > scores[0] else T_start
 
 
-def _moved_too_far(T_from: NDArray, T_to: NDArray, centre: NDArray) -> bool:
-    dt, dw = delta_between(T_from, T_to, centre)
+def _moved_too_far(T_from: NDArray, T_to: NDArray, m: ObjectModel) -> bool:
+    dt, dw = delta_between(T_from, T_to, m.centre)
+    if m.axis_symmetric:
+        # A turn about a round object's own axis changes nothing the camera sees, and ICP drifts
+        # that way freely: counted, it rejected nearly every polish of a round peg on the table
+        # (tracker benchmark, small circle before the grasp: 0.4-0.7 mm instead of ICP's 0.08).
+        axis = T_from[:3, 2]
+        dw = dw - (dw @ axis) * axis
     return bool(np.linalg.norm(dt) >= POLISH_MAX_STEP_M or np.linalg.norm(dw) >= POLISH_MAX_STEP_RAD)
