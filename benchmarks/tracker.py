@@ -107,8 +107,10 @@ def main() -> None:
         "network_only_iterations": args.iterations,
         "shortened": args.duration < 20.0,
         "rotation_error": "modulo the shape's rotational symmetry (circles: tilt of z only)",
-        "auc": ("ADD and ADD-S AUC over thresholds 0-10 cm, percent; both"
-                " average over 500 surface samples at the estimate, ADD-S to the closest of 100k samples of the true surface"),
+        "auc": ("ADD and ADD-S AUC over thresholds 0-10 cm, percent, integrated exactly (mean of 1 - d / 10 cm); both"
+                " average over 500 surface samples at the estimate, ADD-S to the true surface (the tangent plane of"
+                " the nearest of 100k samples of it); before 2026-12-17 on 0.1 mm threshold steps and to the nearest"
+                " sample alone, which put a floor of ~0.2 mm (AUC ~99.75-99.85) under every error"),
         "lost": "1 if the tracker declared the object lost in the sequence (lost_frames: how many frames)",
         "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
                 "the trackers run one after the other in one process on the 2-core machine",

@@ -30,7 +30,13 @@ def test_metrics_of_a_perfect_recording():
                     lost={"x": {"pear": [False, False]}})
     m = sequence_metrics(rec, "x", peg)
     assert m["trans_mean_mm"] == 0 and m["rot_mean_deg"] == 0 and m["lost"] == 0
-    assert m["adds_auc"] > 99.5
+    assert m["adds_auc"] > 99.99  # the true surface's sampling adds no error (0.18 mm, 99.82, against its samples alone)
+    shifted = np.eye(4)
+    shifted[0, 3] = 5e-5
+    rec.est["x"]["pear"] = [shifted, shifted]
+    m = sequence_metrics(rec, "x", peg)
+    assert m["add_auc"] == pytest.approx(99.95, abs=1e-3)  # AUC integrated exactly, not on 0.1 mm steps
+    assert 99.95 <= m["adds_auc"] < 99.999
 
 
 def test_adds_ignores_a_round_pegs_unseen_turn_but_not_a_pears():

@@ -172,10 +172,28 @@ def _in_hand_motion(wc: Workcell, duration_s: float, grasped: Callable) -> None:
 
 # --- metrics -----------------------------------------------------------------------------------
 def _auc(dist_m: np.ndarray, max_m: float = 0.1) -> float:
-    """Area under the accuracy-threshold curve on [0, max_m], in percent (YCB-Video style)."""
-    thr = np.linspace(0.0, max_m, 1001)
-    acc = (dist_m[None, :] <= thr[:, None]).mean(axis=1)
-    return float(np.trapezoid(acc, thr) / max_m * 100.0)
+    """Area under the accuracy-threshold curve on [0, max_m], in percent (YCB-Video style).
+
+    Integrated exactly: the curve is the fraction of frames within each threshold, so its area is
+    the mean of max(0, 1 - d / max_m). A grid of thresholds 0.1 mm apart scored every error under
+    0.1 mm alike, and the trackers here are that close."""
+    return float(np.mean(np.clip(1.0 - np.asarray(dist_m) / max_m, 0.0, 1.0)) * 100.0)
+
+
+# Beyond this tangential offset from its nearest true-surface sample, a point's ADD-S distance is
+# the Euclidean one (past an edge, or far off): twice the samples' spacing on a peg.
+ADDS_PLANE_MAX_OFFSET_M = 0.001
+
+
+def _distance_to_surface(points: np.ndarray, surface: cKDTree, normals: np.ndarray) -> np.ndarray:
+    """Each point's distance to the surface sampled by surface (with the samples' normals): to the
+    tangent plane of the nearest sample, which takes out the samples' spacing (~0.5 mm apart, the
+    nearest of them alone is ~0.2 mm off a point right on the surface)."""
+    d, i = surface.query(points)
+    offset = points - surface.data[i]
+    along = np.abs(np.einsum("ij,ij->i", offset, normals[i]))
+    tangential = np.sqrt(np.maximum(d ** 2 - along ** 2, 0.0))
+    return np.where(tangential < ADDS_PLANE_MAX_OFFSET_M, along, d)
 
 
 def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points: int = 500,
@@ -183,12 +201,13 @@ def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points:
     """Errors of one tracker on one object over a recording.
 
     ADD and ADD-S average over n_points surface samples at the estimate. ADD-S takes each one's
-    distance to the closest point of the true surface, represented by n_surface samples (about
-    0.5 mm apart on a peg): against the same 500 samples, a round peg's turn about its own axis,
+    distance to the true surface, represented by n_surface samples (about 0.5 mm apart on a peg)
+    and their tangent planes: against the same 500 samples, a round peg's turn about its own axis,
     which no view can see, cost a mean of ~2 mm (half their ~4 mm spacing)."""
     rng = np.random.default_rng(0)
     pts, _ = model.sample_surface(n_points, rng)
-    surface = cKDTree(model.sample_surface(n_surface, rng)[0])
+    surface_pts, surface_normals = model.sample_surface(n_surface, rng)
+    surface = cKDTree(surface_pts)
     truth = rec.truth[model.name]
     est = rec.est[tracker][model.name]
     te, re, ye, add, adds = [], [], [], [], []
@@ -201,7 +220,7 @@ def sequence_metrics(rec: Recording, tracker: str, model: ObjectModel, n_points:
         pt = pts @ Tt[:3, :3].T + Tt[:3, 3]
         add.append(np.linalg.norm(pe - pt, axis=1).mean())
         # the estimate's points in the true object frame, against the true surface
-        adds.append(surface.query((pe - Tt[:3, 3]) @ Tt[:3, :3])[0].mean())
+        adds.append(_distance_to_surface((pe - Tt[:3, 3]) @ Tt[:3, :3], surface, surface_normals).mean())
     te, re = np.array(te) * 1e3, np.array(re)
     lost = np.array(rec.lost[tracker][model.name])
     return {"trans_mean_mm": round(float(te.mean()), 3), "trans_p95_mm": round(float(np.percentile(te, 95)), 3),
