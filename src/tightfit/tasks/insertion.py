@@ -75,10 +75,9 @@ class InsertionConfig:
     # pear room to turn upright, oracle 59 -> 60/60).
     spiral_max_grip_offset_rad: float = 0.5
     # Inside the hole the hand servoes the peg's tilt only while it reads more than this (inf:
-    # never, the walls align it; 0: always, which cost the oracle a rectangle). The fingers hold a
-    # peg's tilt against the walls: at 1.35 deg a rectangle wedged 14.8 mm in and stayed (traced,
-    # learned seed 0); 0.75 deg is above the learned tracker's in-hand tilt noise (0.1-0.25 deg).
-    spiral_upright_inside_above_rad: float = 0.01309  # 0.75 deg
+    # never, the walls align it; 0: always). The fingers hold a peg's tilt against the walls: at
+    # 1.35 deg a rectangle wedged 14.8 mm in and stayed (traced, learned seed 0).
+    spiral_upright_inside_above_rad: float = float("inf")
     seated_tol_m: float = 0.001
     timeout_s: float = 300.0
 
