@@ -26,7 +26,7 @@ import tightfit  # noqa: E402,F401
 from _common import write_result  # noqa: E402
 from tightfit.experiments.tracker_eval import run_sequence, sequence_metrics  # noqa: E402
 from tightfit.perception.icp import ICPTracker  # noqa: E402
-from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS, LearnedTracker  # noqa: E402
+from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS, SMOOTH_GAIN, LearnedTracker  # noqa: E402
 from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcell_models  # noqa: E402
 
 SEED_BASE = 9000  # held-out seeds: object placement and camera noise never used in training
@@ -52,9 +52,10 @@ def main() -> None:
                          "translation step, then its rotation, then the polish) and learned_depth_network_only, "
                          "where the file exists")
     args = ap.parse_args()
-    trackers = {"learned": LearnedTracker, "learned_network_only": LearnedTracker, "icp": ICPTracker}
-    kwargs = {"learned": {}, "learned_network_only": {"iterations": args.iterations, "icp_polish": False},
-              "icp": {}}
+    trackers = {"learned": LearnedTracker, "learned_smoothed": LearnedTracker,
+                "learned_network_only": LearnedTracker, "icp": ICPTracker}
+    kwargs = {"learned": {}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
+              "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {}}
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
         kwargs.update(learned_depth={"rotation_weights": args.depth_weights},
@@ -121,6 +122,8 @@ def main() -> None:
         "trackers": {"learned": "the default LearnedTracker: one network step, then a gated point-to-plane ICP "
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
                                 "8 mm / 6 deg since the previous frame)",
+                     "learned_smoothed": f"as learned, with the option smooth_gain={SMOOTH_GAIN} (noise-sized moves "
+                                         "from the prediction taken that fraction of the way)",
                      "learned_network_only": f"the network alone, {args.iterations} refinement steps",
                      "learned_depth": "as learned, with a rotation step of the depth-only network (--depth-weights, "
                                       "re-rendered at the pose after the translation step) before the polish",

@@ -196,6 +196,40 @@ def test_a_turn_about_a_round_pegs_own_axis_is_not_a_jump():
             assert _moved_too_far(T0, T1, m) == (not (own_axis and m.axis_symmetric)), (m.name, own_axis)
 
 
+def test_smoothing_halves_a_noise_sized_move_and_follows_a_real_one():
+    from tightfit.perception.learned import SMOOTH_WITHIN_M, _smoothed
+    from tightfit.perception.se3 import delta_between, make_T, so3_exp
+    from tightfit.sim.tracking_models import workcell_models
+
+    m = workcell_models("rectangle")[0]
+    T0 = make_T(so3_exp([0.4, -0.2, 0.1]), [0.1, 0.0, 0.7])
+    c = T0[:3, :3] @ m.centre + T0[:3, 3]
+
+    def turned(column, angle, shift):
+        R = so3_exp(T0[:3, column] * angle)
+        return make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c + shift)
+
+    small = turned(0, 0.002, [0.0001, 0.0, 0.0])  # a tilt and a shift of the depth noise's size
+    dt, dw = delta_between(T0, _smoothed(T0, small, m, 0.5), m.centre)
+    dt_full, dw_full = delta_between(T0, small, m.centre)
+    assert np.allclose(dt, 0.5 * dt_full) and np.allclose(dw, 0.5 * dw_full)
+    own = turned(2, 0.002, [0.0001, 0.0, 0.0])  # the turn about its own axis is followed at once
+    dt, dw = delta_between(T0, _smoothed(T0, own, m, 0.5), m.centre)
+    assert np.allclose(dt, 0.5 * delta_between(T0, own, m.centre)[0]) and np.allclose(dw, delta_between(T0, own, m.centre)[1])
+    large = T0.copy()
+    large[:3, 3] += [2 * SMOOTH_WITHIN_M, 0.0, 0.0]
+    assert _smoothed(T0, large, m, 0.5) is large
+    assert _smoothed(T0, small, m, 1.0) is small
+
+
+def test_learned_tracker_refuses_a_smoothing_gain_outside_0_1():
+    from tightfit.perception.learned import LearnedTracker
+    from tightfit.sim.tracking_models import workcell_models
+
+    with pytest.raises(ValueError, match="smooth_gain"):
+        LearnedTracker(None, None, list(workcell_models("pear")), smooth_gain=0.0)
+
+
 @needs_weights
 def test_learned_tracker_polishes_a_round_peg_standing_on_the_table():
     """The polish is kept frame after frame on a free round peg, started from the initial estimate

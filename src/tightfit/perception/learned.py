@@ -43,6 +43,15 @@ POLISH_MAX_STEP_RAD = float(np.radians(6.0))
 # constrains it less than this (see icp_step; measured in hand from the workcell camera: pear
 # 0.01-0.04, rectangle 0.06-0.12, triangle 0.09; round pegs ~0)
 HOLD_WEAK_TURN = 0.05
+# The option smooth_gain (off by default; SMOOTH_GAIN is the value measured): a polished pose that
+# moved less than SMOOTH_WITHIN_* from the frame's prediction is moved only that fraction of the
+# way there. Within it the motion is mostly the depth noise (a small circle standing on the table:
+# 0.056 mm per axis from frame to frame, 0.01 mm of bias); beyond it the tracker follows at once.
+# Small circle sequence: 0.095 -> 0.067 mm, 0.116 -> 0.073 deg; but the pear's weakly seen yaw
+# on the table wandered further (in-hand sequence, first 12 s: 4.8 -> 9.2 deg), so not the default.
+SMOOTH_GAIN = 0.5
+SMOOTH_WITHIN_M = 0.0004
+SMOOTH_WITHIN_RAD = float(np.radians(0.4))
 
 
 class LearnedTracker(Tracker):
@@ -51,7 +60,8 @@ class LearnedTracker(Tracker):
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
                  icp_polish: bool = True, network_rotation: bool | None = None,
-                 static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None) -> None:
+                 static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
+                 smooth_gain: float = 1.0) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -59,7 +69,10 @@ class LearnedTracker(Tracker):
         network's rotation too: the shipped weights have not learned it (its output correlates
         0.02-0.05 with the true rotation), so with the polish it would only add noise for ICP to
         undo every frame. rotation_weights (e.g. DEPTH_WEIGHTS): after those steps a second
-        network, re-rendered at the new pose, gives the rotation (its translation is not used)."""
+        network, re-rendered at the new pose, gives the rotation (its translation is not used).
+        smooth_gain < 1 (e.g. SMOOTH_GAIN) smooths noise-sized moves of every non-static object."""
+        if not 0.0 < smooth_gain <= 1.0:
+            raise ValueError(f"smooth_gain must be in (0, 1] (1: no smoothing), got {smooth_gain}")
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation
         if rotation_weights is not None and not pathlib.Path(rotation_weights).exists():
             raise PerceptionError(f"no rotation network weights at {rotation_weights}: see weights/tracker_depth")
@@ -78,6 +91,7 @@ class LearnedTracker(Tracker):
         self.icp_polish = icp_polish
         self.network_rotation = network_rotation
         self.polish_kept = 0
+        self.smooth_gain = smooth_gain
         self.renderer = PriorRenderer(models)
         self._icp_renderer = PriorRenderer(models, crop_px=ICP_RENDER_PX) if icp_polish else None
 
@@ -152,6 +166,8 @@ class LearnedTracker(Tracker):
                 if T_icp is not T:
                     T = T_icp
                     self.polish_kept += 1
+                if self.smooth_gain < 1.0 and name not in self.static:  # a static one's are averaged already
+                    T = _smoothed(T_pred, T, self.models[name], self.smooth_gain)
             _, d_new, _ = self.renderer.render(name, T, K, win)
             agree, _ = depth_agreement(d_new, o_d)
             ok = agree >= MIN_AGREEMENT
@@ -184,12 +200,32 @@ class LearnedTracker(Tracker):
         return T_step if scores[1] > scores[0] else T_start
 
 
-def _moved_too_far(T_from: NDArray, T_to: NDArray, m: ObjectModel) -> bool:
+def _seen_motion(T_from: NDArray, T_to: NDArray, m: ObjectModel) -> tuple[NDArray, NDArray]:
+    """(dt, dw) from T_from to T_to, less any turn about a round object's own axis: that turn
+    changes nothing the camera sees, and ICP drifts that way freely (counted as motion, it
+    rejected nearly every polish of a round peg on the table: tracker benchmark, small circle
+    before the grasp, 0.4-0.7 mm instead of ICP's 0.08)."""
     dt, dw = delta_between(T_from, T_to, m.centre)
     if m.axis_symmetric:
-        # A turn about a round object's own axis changes nothing the camera sees, and ICP drifts
-        # that way freely: counted, it rejected nearly every polish of a round peg on the table
-        # (tracker benchmark, small circle before the grasp: 0.4-0.7 mm instead of ICP's 0.08).
         axis = T_from[:3, 2]
         dw = dw - (dw @ axis) * axis
+    return dt, dw
+
+
+def _moved_too_far(T_from: NDArray, T_to: NDArray, m: ObjectModel) -> bool:
+    dt, dw = _seen_motion(T_from, T_to, m)
     return bool(np.linalg.norm(dt) >= POLISH_MAX_STEP_M or np.linalg.norm(dw) >= POLISH_MAX_STEP_RAD)
+
+
+def _smoothed(T_pred: NDArray, T_new: NDArray, m: ObjectModel, gain: float) -> NDArray:
+    """T_new, or where it moved from the prediction by no more than the depth noise, the fraction
+    gain of the way there from T_pred. The turn about the object's own axis is not smoothed: where
+    the view hardly fixes it (the pear's near-round outline) ICP's pull back toward the true yaw
+    is slow, and halving it let the pear's yaw on the table wander 13-27 deg (4-10 unsmoothed)."""
+    dt, dw = delta_between(T_pred, T_new, m.centre)
+    axis = T_pred[:3, 2]
+    dw_own = (dw @ axis) * axis
+    dw_seen = dw - dw_own
+    if gain >= 1.0 or np.linalg.norm(dt) > SMOOTH_WITHIN_M or np.linalg.norm(dw_seen) > SMOOTH_WITHIN_RAD:
+        return T_new
+    return apply_delta(T_pred, gain * dt, gain * dw_seen + dw_own, m.centre)
