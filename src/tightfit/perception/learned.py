@@ -39,9 +39,13 @@ POLISH_START_MARGIN = 0.05
 # ~100 deg in one frame); the carried peg moves under ~3 mm and ~1 deg a frame.
 POLISH_MAX_STEP_M = 0.008
 POLISH_MAX_STEP_RAD = float(np.radians(6.0))
-# choice: a held peg's turn about its own axis is left to the hand's motion where the view
-# constrains it less than this (see icp_step; measured in hand from the workcell camera: pear
-# 0.01-0.04, rectangle 0.06-0.12, triangle 0.09; round pegs ~0)
+# choice: a peg's turn about its own axis stays at the prediction (the hand's motion, or for a
+# peg on the table its last pose) where the view constrains it less than this (see icp_step;
+# measured in hand from the workcell camera: pear 0.01-0.04, rectangle 0.06-0.12, triangle 0.09;
+# round pegs ~0). Held on the table too: there ICP walked the pear's yaw 4-13 deg off in the
+# seconds before the grasp, which then carried the error into the hand (tracker benchmark,
+# in-hand pear, first 12 s: 4.8 -> 1.5 deg mean; the start's error, 0.4 deg on the carry seed,
+# is kept instead of ICP's 0.15).
 HOLD_WEAK_TURN = 0.05
 # The option smooth_gain (off by default; SMOOTH_GAIN is the value measured): a polished pose that
 # moved less than SMOOTH_WITHIN_* from the frame's prediction is moved only that fraction of the
@@ -153,7 +157,7 @@ class LearnedTracker(Tracker):
                                        remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
                                        start_margin=POLISH_START_MARGIN,
-                                       hold_weak_turn=HOLD_WEAK_TURN if self.is_carried(name) else 0.0)
+                                       hold_weak_turn=0.0 if name in self.static else HOLD_WEAK_TURN)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name]):
