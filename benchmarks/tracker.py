@@ -52,9 +52,9 @@ def main() -> None:
                          "translation step, then its rotation, then the polish) and learned_depth_network_only, "
                          "where the file exists")
     args = ap.parse_args()
-    trackers = {"learned": LearnedTracker, "learned_unsmoothed": LearnedTracker,
+    trackers = {"learned": LearnedTracker, "learned_smoothed": LearnedTracker,
                 "learned_network_only": LearnedTracker, "icp": ICPTracker}
-    kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0},
+    kwargs = {"learned": {}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
               "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {}}
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
@@ -121,9 +121,9 @@ def main() -> None:
                    "back, then suddenly (0.07 in 0.15 s); yaw_*: the turn about the peg's own axis alone",
         "trackers": {"learned": "the default LearnedTracker: one network step, then a gated point-to-plane ICP "
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
-                                "8 mm / 6 deg since the previous frame), then noise-sized moves smoothed",
-                     "learned_unsmoothed": "as learned, with smooth_gain=1.0 (no smoothing: every polished pose "
-                                           f"taken as it is; the default takes noise-sized moves {SMOOTH_GAIN} of the way)",
+                                "8 mm / 6 deg since the previous frame)",
+                     "learned_smoothed": f"as learned, with the option smooth_gain={SMOOTH_GAIN} (noise-sized moves "
+                                         "from the prediction taken that fraction of the way)",
                      "learned_network_only": f"the network alone, {args.iterations} refinement steps",
                      "learned_depth": "as learned, with a rotation step of the depth-only network (--depth-weights, "
                                       "re-rendered at the pose after the translation step) before the polish",

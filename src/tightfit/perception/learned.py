@@ -47,12 +47,14 @@ POLISH_MAX_STEP_RAD = float(np.radians(6.0))
 # in-hand pear, first 12 s: 4.8 -> 1.5 deg mean; the start's error, 0.4 deg on the carry seed,
 # is kept instead of ICP's 0.15).
 HOLD_WEAK_TURN = 0.05
-# choice: a polished pose that moved less than SMOOTH_WITHIN_* from the frame's prediction is moved
-# only SMOOTH_GAIN of the way there (smooth_gain=1: never). Within it the motion is mostly the depth
-# noise (a small circle standing on the table: 0.056 mm per axis from frame to frame, 0.01 mm of
-# bias); beyond it the tracker follows at once. Tracker benchmark at 2a17dcd, carried pegs: mean
-# error 0.047-0.072 mm / 0.04-0.42 deg against 0.053-0.094 / 0.06-0.43 unsmoothed (triangle 0.43 mm
-# either way), ADD-S AUC up by up to 0.009 (triangle down 0.002).
+# The option smooth_gain (off by default; SMOOTH_GAIN is the value measured): a polished pose that
+# moved less than SMOOTH_WITHIN_* from the frame's prediction is moved only that fraction of the way
+# there. Within it the motion is mostly the depth noise (a small circle standing on the table:
+# 0.056 mm per axis from frame to frame, 0.01 mm of bias); beyond it the tracker follows at once.
+# Tracker benchmark at 2a17dcd (learned_smoothed), carried pegs: 0.047-0.072 mm / 0.04-0.42 deg
+# against 0.053-0.094 / 0.06-0.43 off (triangle 0.43 mm either way), ADD-S up by up to 0.009. Not
+# the default: the servo loops close on the carried peg's pose, and the lag cost a trial (learned
+# pear seed 8 slipped in the spiral and fell over when set down; inserts in 58 s without it).
 SMOOTH_GAIN = 0.5
 SMOOTH_WITHIN_M = 0.0004
 SMOOTH_WITHIN_RAD = float(np.radians(0.4))
@@ -65,7 +67,7 @@ class LearnedTracker(Tracker):
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
-                 smooth_gain: float = SMOOTH_GAIN) -> None:
+                 smooth_gain: float = 1.0) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -74,7 +76,7 @@ class LearnedTracker(Tracker):
         0.02-0.05 with the true rotation), so with the polish it would only add noise for ICP to
         undo every frame. rotation_weights (e.g. DEPTH_WEIGHTS): after those steps a second
         network, re-rendered at the new pose, gives the rotation (its translation is not used).
-        smooth_gain < 1 smooths noise-sized moves of every non-static object (1: off)."""
+        smooth_gain < 1 (e.g. SMOOTH_GAIN) smooths noise-sized moves of every non-static object."""
         if not 0.0 < smooth_gain <= 1.0:
             raise ValueError(f"smooth_gain must be in (0, 1] (1: no smoothing), got {smooth_gain}")
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation
