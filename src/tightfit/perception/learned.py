@@ -195,8 +195,7 @@ class LearnedTracker(Tracker):
         tracked yaw walk 150 deg in a few seconds (traced, pear seed 11)."""
         centre = self.models[name].centre
         dt, dw = delta_between(T_pred, T_icp, centre)
-        axis = T_pred[:3, 2]  # the object's own z in the camera frame, like dw
-        dw = dw - (dw @ axis) * axis
+        dw = dw - _own_turn(dw, T_pred)
         f = min(1.0, 0.99 * POLISH_MAX_STEP_M / max(float(np.linalg.norm(dt)), 1e-12),
                 0.99 * POLISH_MAX_STEP_RAD / max(float(np.linalg.norm(dw)), 1e-12))
         T_step = apply_delta(T_pred, f * dt, f * dw, centre)
@@ -206,6 +205,12 @@ class LearnedTracker(Tracker):
         return T_step if scores[1] > scores[0] else T_start
 
 
+def _own_turn(dw: NDArray, T: NDArray) -> NDArray:
+    """The part of the turn dw (camera axes) about the own z axis of the object posed at T."""
+    axis = T[:3, 2]
+    return (dw @ axis) * axis
+
+
 def _seen_motion(T_from: NDArray, T_to: NDArray, m: ObjectModel) -> tuple[NDArray, NDArray]:
     """(dt, dw) from T_from to T_to, less any turn about a round object's own axis: that turn
     changes nothing the camera sees, and ICP drifts that way freely (counted as motion, it
@@ -213,8 +218,7 @@ def _seen_motion(T_from: NDArray, T_to: NDArray, m: ObjectModel) -> tuple[NDArra
     before the grasp, 0.4-0.7 mm instead of ICP's 0.08)."""
     dt, dw = delta_between(T_from, T_to, m.centre)
     if m.axis_symmetric:
-        axis = T_from[:3, 2]
-        dw = dw - (dw @ axis) * axis
+        dw = dw - _own_turn(dw, T_from)
     return dt, dw
 
 
@@ -225,12 +229,11 @@ def _moved_too_far(T_from: NDArray, T_to: NDArray, m: ObjectModel) -> bool:
 
 def _smoothed(T_pred: NDArray, T_new: NDArray, m: ObjectModel, gain: float) -> NDArray:
     """T_new, or where it moved from the prediction by no more than the depth noise, the fraction
-    gain of the way there from T_pred. The turn about the object's own axis is not smoothed: where
-    the view hardly fixes it (the pear's near-round outline) ICP's pull back toward the true yaw
-    is slow, and halving it let the pear's yaw on the table wander 13-27 deg (4-10 unsmoothed)."""
+    gain of the way there from T_pred. The turn about the object's own axis is not smoothed: a
+    round object's is unseen, and where the view hardly fixes it (the pear) the polish holds it at
+    the prediction already (HOLD_WEAK_TURN)."""
     dt, dw = delta_between(T_pred, T_new, m.centre)
-    axis = T_pred[:3, 2]
-    dw_own = (dw @ axis) * axis
+    dw_own = _own_turn(dw, T_pred)
     dw_seen = dw - dw_own
     if gain >= 1.0 or np.linalg.norm(dt) > SMOOTH_WITHIN_M or np.linalg.norm(dw_seen) > SMOOTH_WITHIN_RAD:
         return T_new
