@@ -113,12 +113,16 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
     if keep_start:
         best = (T_prev, 0.0, float(depth_agreement(d_model, d_obs, tol_m)[0]))
-    if reg.fitness < MIN_FITNESS or _step_too_large(np.asarray(reg.transformation)):
+    diverged = _step_too_large(np.asarray(reg.transformation))
+    if reg.fitness < MIN_FITNESS or diverged:
         # Point-to-plane is ill-conditioned where the visible surface is one cylinder side (a
         # round peg under the palm): it slides along the axis and diverges in a frame.
-        # Point-to-point has no gradient there instead, so it stays put. Keep whichever of the
-        # two the depth image agrees with better (a large step can also be a real one).
-        candidates.append(_register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint()))
+        # Point-to-point has no gradient there instead, so it stays put. A poor fit competes
+        # with it on the depth image; a step further than any object moves in a frame is not
+        # scored at all (on the round pegs that is 3 frames in 4, and scoring it, a refinement
+        # and a render, was a fifth of the learned tracker's time there).
+        p2p = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint())
+        candidates = [p2p] if diverged else [reg, p2p]
     held_axis = _weak_own_axis(T_prev, model_pts, normals, c, m.radius_m, hold_weak_turn) if hold_weak_turn > 0 else None
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
