@@ -56,7 +56,23 @@ def _run(job: dict) -> dict:
     row = {**job, **{k: r[k] for k in ("success", "reason", "planning_s", "total_s", "wall_s", "hand_actions")}}
     # How often the controller set the peg down and started over (lost, dropped, turned, out of time).
     row["recoveries"] = sum(1 for name, _ in r.get("phases", []) if name == "recover")
+    row["phases"] = [[name, round(float(t), 2)] for name, t in r.get("phases", [])]  # (phase, start s)
     return row
+
+
+def phase_seconds(rows: list[dict]) -> dict[str, float]:
+    """Median simulated seconds per phase over the given trials (a phase entered twice, after a
+    recovery, counts its time in all); trials recorded without phases are left out."""
+    per: dict[str, list[float]] = {}
+    for r in rows:
+        phases = r.get("phases") or []
+        spent: dict[str, float] = {}
+        for (name, start), (_, end) in zip(phases, phases[1:] + [["end", r["total_s"]]]):
+            spent[name] = spent.get(name, 0.0) + max(0.0, end - start)
+        for name, sec in spent.items():
+            if name != "done":
+                per.setdefault(name, []).append(sec)
+    return {name: round(float(np.median(v)), 1) for name, v in per.items()}
 
 
 def _key(j: dict) -> tuple:
@@ -81,7 +97,7 @@ def summarise(rows: list[dict]) -> dict:
                      "total_s_mean": round(float(np.mean(tot)), 2), "total_s_std": round(float(np.std(tot)), 2),
                      "total_s_median": round(float(np.median(tot)), 2),
                      "hand_actions_mean": round(float(np.mean(acts)), 1), "hand_actions_std": round(float(np.std(acts)), 1),
-                     "failures": fails}
+                     "phase_s_median": phase_seconds(ok), "failures": fails}
     return out
 
 
