@@ -8,7 +8,9 @@ model, not the training renderer) runs at 30 Hz of simulated time. A second sequ
 suddenly; its yaw error (about the peg's own axis) is reported apart. Both trackers start from
 the same initial pose estimate and see the same frames. Writes benchmarks/results/tracker.json.
 
-    .venv/bin/python benchmarks/tracker.py [--duration 20] [--pegs pear,triangle]
+    .venv/bin/python benchmarks/tracker.py [--duration 20] [--pegs pear,triangle] [--trackers learned,icp]
+
+A run with any part left out writes tracker_partial.json instead (or --name NAME.json).
 """
 from __future__ import annotations
 
@@ -51,6 +53,11 @@ def main() -> None:
                     help="the depth-only network, run beside the default as learned_depth (the default's "
                          "translation step, then its rotation, then the polish) and learned_depth_network_only, "
                          "where the file exists")
+    ap.add_argument("--trackers", default="",
+                    help="comma-separated subset of the columns (default: all), e.g. learned,icp")
+    ap.add_argument("--name", default="",
+                    help="results file name without .json (default: tracker for a full run, tracker_partial "
+                         "when any option leaves part of it out, so that a quick check never overwrites it)")
     args = ap.parse_args()
     trackers = {"learned": LearnedTracker, "learned_smoothed": LearnedTracker,
                 "learned_network_only": LearnedTracker, "icp": ICPTracker}
@@ -61,6 +68,16 @@ def main() -> None:
         kwargs.update(learned_depth={"rotation_weights": args.depth_weights},
                       learned_depth_network_only={"weights": args.depth_weights, "iterations": args.iterations,
                                                   "icp_polish": False})
+    if args.trackers:
+        wanted = [t for t in args.trackers.split(",") if t]
+        unknown = sorted(set(wanted) - set(trackers))
+        if unknown:
+            ap.error(f"unknown tracker column(s) {', '.join(unknown)}; choose from {', '.join(trackers)}")
+        trackers = {t: trackers[t] for t in wanted}
+        kwargs = {t: kwargs[t] for t in wanted}
+    partial = (bool(args.trackers) or args.no_unseen or args.no_in_hand or args.duration < 20.0
+               or set(args.pegs.split(",")) != set(TRAINING_PEGS))
+    name = args.name or ("tracker_partial" if partial else "tracker")
     result = {"sequences": {}, "in_hand": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
     seconds = {t: 0.0 for t in trackers}
     frames = {t: 0 for t in trackers}
@@ -137,7 +154,8 @@ def main() -> None:
         "depth_weights_manifest": _manifest(args.depth_weights),
     }
     result["wall_seconds"] = round(time.time() - t_all, 1)
-    path = write_result("tracker", result)
+    result["settings"]["partial"] = partial
+    path = write_result(name, result)
     print(f"wrote {path}")
 
 
