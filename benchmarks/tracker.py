@@ -124,6 +124,7 @@ def main() -> None:
         "duration_s": args.duration, "in_hand_duration_s": args.in_hand_duration, "frame_rate_hz": 30.0,
         "network_only_iterations": args.iterations,
         "shortened": args.duration < 20.0,
+        "partial": partial,
         "rotation_error": "modulo the shape's rotational symmetry (circles: tilt of z only)",
         "auc": ("ADD and ADD-S AUC over thresholds 0-10 cm, percent, integrated exactly (mean of 1 - d / 10 cm); both"
                 " average over 500 surface samples at the estimate, ADD-S to the true surface (the tangent plane of"
@@ -154,7 +155,6 @@ def main() -> None:
         "depth_weights_manifest": _manifest(args.depth_weights),
     }
     result["wall_seconds"] = round(time.time() - t_all, 1)
-    result["settings"]["partial"] = partial
     path = write_result(name, result)
     print(f"wrote {path}")
 

@@ -53,8 +53,8 @@ HOLD_WEAK_TURN = 0.05
 # 0.056 mm per axis from frame to frame, 0.01 mm of bias); beyond it the tracker follows at once.
 # Tracker benchmark at 2a17dcd (learned_smoothed), carried pegs: 0.047-0.072 mm / 0.04-0.42 deg
 # against 0.053-0.094 / 0.06-0.43 off (triangle 0.43 mm either way), ADD-S up by up to 0.009. Not
-# the default: the servo loops close on the carried peg's pose, and the lag cost a trial (learned
-# pear seed 8 slipped in the spiral and fell over when set down; inserts in 58 s without it).
+# the default: the servo loops close on the carried peg's pose, and in the insertion benchmark's
+# first 21 learned trials it inserted 17 against 19 without (the rectangles failed; README).
 SMOOTH_GAIN = 0.5
 SMOOTH_WITHIN_M = 0.0004
 SMOOTH_WITHIN_RAD = float(np.radians(0.4))
