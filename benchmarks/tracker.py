@@ -59,9 +59,9 @@ def main() -> None:
                     help="results file name without .json (default: tracker for a full run, tracker_partial "
                          "when any option leaves part of it out, so that a quick check never overwrites it)")
     args = ap.parse_args()
-    trackers = {"learned": LearnedTracker, "learned_smoothed": LearnedTracker,
+    trackers = {"learned": LearnedTracker, "learned_unsmoothed": LearnedTracker, "learned_smoothed": LearnedTracker,
                 "learned_network_only": LearnedTracker, "icp": ICPTracker}
-    kwargs = {"learned": {}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
+    kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
               "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {}}
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
@@ -139,9 +139,11 @@ def main() -> None:
                    "back, then suddenly (0.07 in 0.15 s); yaw_*: the turn about the peg's own axis alone",
         "trackers": {"learned": "the default LearnedTracker: one network step, then a gated point-to-plane ICP "
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
-                                "8 mm / 6 deg since the previous frame)",
-                     "learned_smoothed": f"as learned, with the option smooth_gain={SMOOTH_GAIN} (noise-sized moves "
-                                         "from the prediction taken that fraction of the way)",
+                                "8 mm / 6 deg since the previous frame); on a round peg a noise-sized move from the "
+                                f"prediction (under 0.4 mm / 0.4 deg) is taken {SMOOTH_GAIN} of the way (smoothing)",
+                     "learned_unsmoothed": "as learned, with smooth_gain=1.0: no smoothing on any peg",
+                     "learned_smoothed": f"as learned, with smooth_gain={SMOOTH_GAIN}: every peg smoothed, not only "
+                                         "the round ones",
                      "learned_network_only": f"the network alone, {args.iterations} refinement steps",
                      "learned_depth": "as learned, with a rotation step of the depth-only network (--depth-weights, "
                                       "re-rendered at the pose after the translation step) before the polish",

@@ -1,6 +1,8 @@
 """Tracker evaluation: metrics, the learned tracker on workcell frames, the sequence runner."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -228,6 +230,21 @@ def test_learned_tracker_refuses_a_smoothing_gain_outside_0_1():
 
     with pytest.raises(ValueError, match="smooth_gain"):
         LearnedTracker(None, None, list(workcell_models("pear")), smooth_gain=0.0)
+
+
+def test_by_default_only_round_moving_objects_are_smoothed():
+    from tightfit.perception.learned import SMOOTH_GAIN, LearnedTracker
+    from tightfit.sim.tracking_models import workcell_models
+
+    cam = SimpleNamespace(T_world_cam=np.eye(4))  # the constructor reads only the camera's pose
+    for peg, gain in (("small_circle", SMOOTH_GAIN), ("pear", 1.0), ("rectangle", 1.0)):
+        peg_m, hole_m = workcell_models(peg)
+        tr = LearnedTracker(cam, None, [peg_m, hole_m], static=(hole_m.name,))
+        assert tr.smooth_gain == {peg_m.name: gain}  # the static hole is never smoothed
+        tr = LearnedTracker(cam, None, [peg_m, hole_m], static=(hole_m.name,), smooth_gain=1.0)
+        assert tr.smooth_gain == {peg_m.name: 1.0}
+        tr = LearnedTracker(cam, None, [peg_m, hole_m], smooth_gain=0.3)
+        assert tr.smooth_gain == {peg_m.name: 0.3, hole_m.name: 0.3}
 
 
 @needs_weights

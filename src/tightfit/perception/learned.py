@@ -47,14 +47,15 @@ POLISH_MAX_STEP_RAD = float(np.radians(6.0))
 # in-hand pear, first 12 s: 4.8 -> 1.5 deg mean; the start's error, 0.4 deg on the carry seed,
 # is kept instead of ICP's 0.15).
 HOLD_WEAK_TURN = 0.05
-# The option smooth_gain (off by default; SMOOTH_GAIN is the value measured): a polished pose that
-# moved less than SMOOTH_WITHIN_* from the frame's prediction is moved only that fraction of the way
-# there. Within it the motion is mostly the depth noise (a small circle standing on the table:
-# 0.056 mm per axis from frame to frame, 0.01 mm of bias); beyond it the tracker follows at once.
-# Tracker benchmark at 2a17dcd (learned_smoothed), carried pegs: 0.047-0.072 mm / 0.04-0.42 deg
-# against 0.053-0.094 / 0.06-0.43 off (triangle 0.43 mm either way), ADD-S up by up to 0.009. Not
-# the default: the servo loops close on the carried peg's pose, and in the insertion benchmark's
-# first 21 learned trials it inserted 17 against 19 without (the rectangles failed; README).
+# Smoothing (smooth_gain): a polished pose that moved less than SMOOTH_WITHIN_* from the frame's
+# prediction is moved only that fraction of the way there. Within it the motion is mostly the depth
+# noise (a small circle standing on the table: 0.056 mm per axis from frame to frame, 0.01 mm of
+# bias); beyond it the tracker follows at once. Tracker benchmark at 2a17dcd, carried pegs, every
+# peg smoothed: 0.047-0.072 mm / 0.04-0.42 deg against 0.053-0.094 / 0.06-0.43 off, ADD-S up by up
+# to 0.009. By default only round (axis-symmetric) pegs are smoothed: the servo loops close on the
+# carried peg's pose, and smoothing every peg inserted 17 of the insertion benchmark's first 21
+# learned trials against 19 without (the rectangles failed), while the round pegs alone, all 24
+# seeds, inserted 24/24 as without, medians 56.6 / 50.8 s against 58.8 / 53.3 (README).
 SMOOTH_GAIN = 0.5
 SMOOTH_WITHIN_M = 0.0004
 SMOOTH_WITHIN_RAD = float(np.radians(0.4))
@@ -67,7 +68,7 @@ class LearnedTracker(Tracker):
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
-                 smooth_gain: float = 1.0) -> None:
+                 smooth_gain: float | None = None) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -76,9 +77,10 @@ class LearnedTracker(Tracker):
         0.02-0.05 with the true rotation), so with the polish it would only add noise for ICP to
         undo every frame. rotation_weights (e.g. DEPTH_WEIGHTS): after those steps a second
         network, re-rendered at the new pose, gives the rotation (its translation is not used).
-        smooth_gain < 1 (e.g. SMOOTH_GAIN) smooths noise-sized moves of every non-static object."""
-        if not 0.0 < smooth_gain <= 1.0:
-            raise ValueError(f"smooth_gain must be in (0, 1] (1: no smoothing), got {smooth_gain}")
+        smooth_gain: None (default) smooths noise-sized moves of the round (axis-symmetric) objects
+        with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none)."""
+        if smooth_gain is not None and not 0.0 < smooth_gain <= 1.0:
+            raise ValueError(f"smooth_gain must be None or in (0, 1] (1: no smoothing), got {smooth_gain}")
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation
         if rotation_weights is not None and not pathlib.Path(rotation_weights).exists():
             raise PerceptionError(f"no rotation network weights at {rotation_weights}: see weights/tracker_depth")
@@ -97,7 +99,9 @@ class LearnedTracker(Tracker):
         self.icp_polish = icp_polish
         self.network_rotation = network_rotation
         self.polish_kept = 0
-        self.smooth_gain = smooth_gain
+        self.smooth_gain = {m.name: (smooth_gain if smooth_gain is not None
+                                     else SMOOTH_GAIN if m.axis_symmetric else 1.0)
+                            for m in models if m.name not in static}  # a static one's are averaged already
         self.renderer = PriorRenderer(models)
         self._icp_renderer = PriorRenderer(models, crop_px=ICP_RENDER_PX) if icp_polish else None
 
@@ -172,8 +176,8 @@ class LearnedTracker(Tracker):
                 if T_icp is not T:
                     T = T_icp
                     self.polish_kept += 1
-                if self.smooth_gain < 1.0 and name not in self.static:  # a static one's are averaged already
-                    T = _smoothed(T_pred, T, self.models[name], self.smooth_gain)
+                if self.smooth_gain.get(name, 1.0) < 1.0:
+                    T = _smoothed(T_pred, T, self.models[name], self.smooth_gain[name])
             _, d_new, _ = self.renderer.render(name, T, K, win)
             agree, _ = depth_agreement(d_new, o_d)
             ok = agree >= MIN_AGREEMENT
