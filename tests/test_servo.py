@@ -437,6 +437,47 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
         assert not seated and depth >= 0.025
 
 
+@pytest.mark.parametrize("hover_yaw_rad", [np.inf, np.radians(0.5)])
+def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does_not_follow(hover_yaw_rad) -> None:
+    """The peg reads (truly) 4 deg off the hole's yaw. Pressed on the rim it does not turn with the
+    wrist (it slips in the fingers instead); free above the rim it does. It goes in only within
+    1 deg. Hovering while the yaw is off lets the wrist turn it; pushing on, it never goes in."""
+    world = FakeWorld()
+    hang = world.T_world_peg
+    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+    rim_z = world.T_world_hole[2, 3] + 0.025
+
+    def yaw_of(T):
+        return float(np.arctan2(T[1, 0], T[0, 0]))
+
+    yaw0 = yaw_of(world.arm.T_world_flange())
+    state = {"offset": np.radians(4.0), "pressed_yaw": None}  # the peg's yaw from the wrist's
+
+    def slipping_when_pressed():
+        T = hang()
+        wrist = np.angle(np.exp(1j * (yaw_of(world.arm.T_world_flange()) - yaw0)))
+        if T[2, 3] < rim_z:  # pressed on the rim: the peg keeps its yaw, the wrist turns past it
+            if state["pressed_yaw"] is None:
+                state["pressed_yaw"] = wrist + state["offset"]
+            state["offset"] = state["pressed_yaw"] - wrist
+        else:
+            state["pressed_yaw"] = None
+        T[:3, :3] = so3_exp([0.0, 0.0, wrist + state["offset"]]) @ T[:3, :3]
+        T[2, 3] = max(T[2, 3], rim_z if abs(yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
+        return T
+
+    world.T_world_peg = slipping_when_pressed
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=30, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
+                              max_hover_s=10.0, hover_yaw_rad=hover_yaw_rad)
+    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    if np.isfinite(hover_yaw_rad):
+        assert seated and depth < 0.001
+    else:
+        assert not seated and depth >= 0.025
+        assert abs(yaw_of(world.T_world_peg())) > np.radians(3.0)  # still off: it never followed
+
+
 def test_spiral_gives_up_on_a_peg_turned_far_in_the_fingers_but_not_on_a_passing_tilt() -> None:
     world = FakeWorld()
     world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.035]  # 1 cm over the rim

@@ -366,3 +366,19 @@ def test_in_hand_sequence_turns_the_held_peg():
     lifted = heights > 0.05
     assert lifted[-1], "the peg must still be held above the table"
     assert tilt[lifted].max() - tilt[lifted].min() > 5.0, (tilt[lifted].min(), tilt[lifted].max())
+
+
+def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
+    from tightfit.perception.learned import HOLD_WEAK_TURN, HOLD_WEAK_TURN_OUTLINE_BELOW, LearnedTracker
+    from tightfit.sim.tracking_models import hexagon_profile, workcell_models
+
+    seen = {}
+    for peg in ("small_circle", "pear", hexagon_profile(), "rectangle", "triangle"):
+        peg_m, hole_m = workcell_models(peg)
+        seen[peg_m.name] = peg_m.own_turn_observability
+        tr = LearnedTracker(SimpleNamespace(T_world_cam=np.eye(4)), None, [peg_m, hole_m], static=(hole_m.name,))
+        held = peg_m.own_turn_observability < HOLD_WEAK_TURN_OUTLINE_BELOW
+        assert tr._hold_weak_turn == {peg_m.name: HOLD_WEAK_TURN if held else 0.0, hole_m.name: 0.0}
+    # A circle's sides fix no turn, a near-round pear's little, a prism's well.
+    assert seen["small_circle"] < 0.01 < seen["pear"] < seen["hexagon"] < HOLD_WEAK_TURN_OUTLINE_BELOW
+    assert HOLD_WEAK_TURN_OUTLINE_BELOW < seen["rectangle"] < seen["triangle"]

@@ -340,6 +340,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   grip_command=grasp_cmd, max_grip_offset_rad=config.spiral_max_grip_offset_rad,
                                   resume_when_straight=config.spiral_resume_when_straight,
                                   hover_when_tilted=config.spiral_hover_when_tilted,
+                                  hover_yaw_rad=config.spiral_hover_yaw_rad,
                                   max_yaw_turn_rad=config.spiral_max_yaw_turn_rad,
                                   yaw_search_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_yaw_search_rad,
                                   yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))

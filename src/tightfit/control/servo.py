@@ -205,7 +205,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      yaw_search_after_s: float = 20.0, yaw_search_period_s: float = 30.0,
                      yaw_search_in_m: float = 0.003, resume_when_straight: bool = False,
                      hover_when_tilted: bool = False, grip_command: NDArray | None = None,
-                     max_grip_offset_rad: float = float("inf")) -> bool:
+                     max_grip_offset_rad: float = float("inf"), hover_yaw_rad: float = float("inf")) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -237,6 +237,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     (traced, rectangle seed 4: straightened to 0.4 deg 3 mm in, pulled out, and on the rim it
     turned 18 deg in yaw and slipped). hover_when_tilted: a peg on the rim tilted past
     backout_tilt hovers (and straightens) for up to another max_hover_s once that is spent.
+    hover_yaw_rad: a peg on the rim whose tracked yaw is off the servo's target by more than this
+    hovers while the wrist turns it, on a max_hover_s budget of its own: pressed on the rim it does
+    not follow the wrist (traced, oracle rectangle seed 3: 3.5-4.4 deg off for 100 s).
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
@@ -248,6 +251,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
     tilted_hover_s = 0.0
+    yaw_hover_s = 0.0
     yaw_turned = 0.0
     pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the yaw search's clock)
     low_since = None
@@ -315,6 +319,13 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         if tilted_hover and not hover:
             tilted_hover_s += action_s
         hover = hover or tilted_hover
+        if yaw_error is not None:
+            ts = max(0.0, pushed_s - yaw_search_after_s)
+            swing = yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
+            yaw_off = yaw_error(T_peg, T_hole) - swing
+            if not hover and not entered and abs(yaw_off) > hover_yaw_rad and yaw_hover_s < max_hover_s:
+                hover = True
+                yaw_hover_s += action_s
         if hover or backing_out:
             hovered_s += action_s
             # Hold the peg's bottom half a millimetre above the rim (a height, not a preload:
@@ -362,9 +373,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
-            ts = max(0.0, pushed_s - yaw_search_after_s)
-            swing = yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
-            yaw_step = float(np.clip(-yaw_gain * (yaw_error(T_peg, T_hole) - swing), -max_yaw_step_rad, max_yaw_step_rad))
+            yaw_step = float(np.clip(-yaw_gain * yaw_off, -max_yaw_step_rad, max_yaw_step_rad))
             # A peg that slips in the fingers does not follow the wrist: bound the total turn so
             # the servo cannot wind the wrist into its joint limit.
             turn_max = max_yaw_turn_rad + yaw_search_rad

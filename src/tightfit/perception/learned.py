@@ -47,6 +47,12 @@ POLISH_MAX_STEP_RAD = float(np.radians(6.0))
 # in-hand pear, first 12 s: 4.8 -> 1.5 deg mean; the start's error, 0.4 deg on the carry seed,
 # is kept instead of ICP's 0.15).
 HOLD_WEAK_TURN = 0.05
+# ...but only for an outline whose sides fix that turn poorly at best (ObjectModel.
+# own_turn_observability: pear 0.11, hexagon 0.17, rectangle 0.29, triangle 0.40, circles ~0).
+# A rectangle held by its long faces shows little of them, and its view fell to 0.036-0.041 in the
+# hand: its yaw was held there while the rim turned it 10 deg in the fingers, unseen, and the
+# spiral timed out (traced, learned rectangle seed 6).
+HOLD_WEAK_TURN_OUTLINE_BELOW = 0.2
 # Smoothing (smooth_gain): a polished pose that moved less than SMOOTH_WITHIN_* from the frame's
 # prediction is moved only that fraction of the way there. Within it the motion is mostly the depth
 # noise (a small circle standing on the table: 0.056 mm per axis from frame to frame, 0.01 mm of
@@ -102,6 +108,9 @@ class LearnedTracker(Tracker):
         self.smooth_gain = {m.name: (smooth_gain if smooth_gain is not None
                                      else SMOOTH_GAIN if m.axis_symmetric else 1.0)
                             for m in models if m.name not in static}  # a static one's are averaged already
+        self._hold_weak_turn = {m.name: HOLD_WEAK_TURN if m.name not in static
+                                and m.own_turn_observability < HOLD_WEAK_TURN_OUTLINE_BELOW else 0.0
+                                for m in models}
         self.renderer = PriorRenderer(models)
         self._icp_renderer = PriorRenderer(models, crop_px=ICP_RENDER_PX) if icp_polish else None
 
@@ -163,7 +172,7 @@ class LearnedTracker(Tracker):
                                        remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
                                        start_margin=POLISH_START_MARGIN,
-                                       hold_weak_turn=0.0 if name in self.static else HOLD_WEAK_TURN)
+                                       hold_weak_turn=self._hold_weak_turn[name])
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name]):

@@ -87,6 +87,18 @@ class ObjectModel:
     def diameter_m(self) -> float:
         return 2.0 * self.radius_m
 
+    @functools.cached_property
+    def own_turn_observability(self) -> float:
+        """How well the object's sides fix a turn about its own z axis, against how well they fix
+        its best sideways slide (point-to-plane information over its whole side surface, the turn
+        scaled by the outline's radius): ~0 for a circle, low for near-round outlines."""
+        pts, normals = self.sample_surface(4000)
+        side = np.abs(normals[:, 2]) < 0.5
+        q, n = pts[side] - self.centre, normals[side]
+        r = float(np.max(np.linalg.norm(q[:, :2], axis=1)))
+        turn = np.sum((q[:, 0] * n[:, 1] - q[:, 1] * n[:, 0]) ** 2) / r ** 2
+        return float(turn / np.linalg.eigvalsh(n[:, :2].T @ n[:, :2])[-1])
+
     def _outside(self, points: NDArray) -> NDArray[np.bool_]:
         """Whether each point lies outside the solid: the winding number summed over the mesh's
         connected parts, each only where the point is inside that part's bounding box (a closed

@@ -59,10 +59,17 @@ class InsertionConfig:
     # A back-out that began tilted stops once the peg reads upright inside the hole, and pushes on
     spiral_resume_when_straight: bool = True
     spiral_hover_when_tilted: bool = True  # on the rim, tilted past backout_tilt: hover (own max_hover_s budget)
+    # On the rim with the tracked yaw off by more than this: hover while the wrist turns it (own
+    # max_hover_s budget; inf: never). Pressed on the rim a peg does not follow the wrist.
+    spiral_hover_yaw_rad: float = float(np.radians(0.5))
     # How far the spiral's yaw servo may turn the wrist in all (a peg slipping in the fingers does
     # not follow it). 20 deg: a rectangle twisted 13-16 deg on the rim sat there 100 s at 10 deg
-    # (traced, oracle seed 3); oracle 12 seeds, every peg: 57 -> 58/60.
-    spiral_max_yaw_turn_rad: float = np.radians(20.0)
+    # (traced, oracle seed 3); oracle 12 seeds, every peg: 57 -> 58/60. With the yaw hover above the
+    # peg follows the wrist, and 20 deg was the limit: oracle rectangle 3 sat 4.4 deg off with the
+    # whole 20 deg spent after a 13 deg twist. Hover and 45 deg, oracle rectangle and triangle, 12
+    # seeds each: 23/24 against 24/24, mean times 59.0 / 50.9 s against 93.2 / 64.1 (seeds 1, 3 and
+    # triangle 9 from 197-219 s to 54-60; rectangle 10 lost: knocked about, then a missed grasp).
+    spiral_max_yaw_turn_rad: float = np.radians(45.0)
     # An entered peg that goes no deeper for this long backs out (3 s: oracle 12 seeds, every peg,
     # 58 -> 59/60 and 3885 -> 3727 s in all, but see CARTESIAN_SPEED_M_S for the learned tracker)
     spiral_stall_s: float = 6.0
