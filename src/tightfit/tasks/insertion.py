@@ -103,7 +103,11 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
         # for every outline (12 seeds, e826ee5 -> bedb5da) the oracle's triangle, rectangle and
         # pear lost 1-2 trials each, where the swing turned a correctly read peg away.
         # The search turns on top of the bound; the pear's total stays at 10 + 15 deg as measured.
-        return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0), spiral_max_yaw_turn_rad=np.radians(10.0))
+        # No yaw hover: the tracker holds the pear's yaw in the hand at the wrist's, so a yaw off
+        # the target is only the servo lagging the search's swing, and hovering stalls the search
+        # (oracle seed 3 and learned seed 1 failed with it, which insert without; oracle 7 65 -> 103 s).
+        return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0), spiral_max_yaw_turn_rad=np.radians(10.0),
+                               spiral_hover_yaw_rad=float("inf"))
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
