@@ -319,7 +319,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         if tilted_hover and not hover:
             tilted_hover_s += action_s
         hover = hover or tilted_hover
-        if yaw_error is not None:
+        if yaw_error is not None and np.isfinite(hover_yaw_rad):
             ts = max(0.0, pushed_s - yaw_search_after_s)
             swing = yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
             yaw_off = yaw_error(T_peg, T_hole) - swing
@@ -373,7 +373,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
-            yaw_step = float(np.clip(-yaw_gain * yaw_off, -max_yaw_step_rad, max_yaw_step_rad))
+            ts = max(0.0, pushed_s - yaw_search_after_s)  # this action's swing (pushed_s has moved on)
+            swing = yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
+            yaw_step = float(np.clip(-yaw_gain * (yaw_error(T_peg, T_hole) - swing), -max_yaw_step_rad, max_yaw_step_rad))
             # A peg that slips in the fingers does not follow the wrist: bound the total turn so
             # the servo cannot wind the wrist into its joint limit.
             turn_max = max_yaw_turn_rad + yaw_search_rad
