@@ -125,6 +125,10 @@ class FakeWorld:
                 "hole": ObjectPose("hole", self.T_world_hole, 1.0, False, t)}
 
 
+def _yaw_of(T):
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
 def _translate(x, y, z):
     T = np.eye(4)
     T[:3, 3] = [x, y, z]
@@ -403,17 +407,14 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
     world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
     rim_z = world.T_world_hole[2, 3] + 0.025
 
-    def yaw_of(T):
-        return float(np.arctan2(T[1, 0], T[0, 0]))
-
-    yaw0 = yaw_of(world.arm.T_world_flange())
+    yaw0 = _yaw_of(world.arm.T_world_flange())
 
     def turning_with_the_wrist():
         T = hang()
-        turn = np.angle(np.exp(1j * (yaw_of(world.arm.T_world_flange()) - yaw0)))
+        turn = np.angle(np.exp(1j * (_yaw_of(world.arm.T_world_flange()) - yaw0)))
         T[:3, :3] = so3_exp([0.0, 0.0, turn]) @ T[:3, :3]
         # Misaligned it rests on the rim; aligned it goes down to the floor.
-        T[2, 3] = max(T[2, 3], rim_z if abs(yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
+        T[2, 3] = max(T[2, 3], rim_z if abs(_yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
         return T
 
     world.T_world_peg = turning_with_the_wrist
@@ -447,15 +448,12 @@ def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does
     world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
     rim_z = world.T_world_hole[2, 3] + 0.025
 
-    def yaw_of(T):
-        return float(np.arctan2(T[1, 0], T[0, 0]))
-
-    yaw0 = yaw_of(world.arm.T_world_flange())
+    yaw0 = _yaw_of(world.arm.T_world_flange())
     state = {"offset": np.radians(4.0), "pressed_yaw": None}  # the peg's yaw from the wrist's
 
     def slipping_when_pressed():
         T = hang()
-        wrist = np.angle(np.exp(1j * (yaw_of(world.arm.T_world_flange()) - yaw0)))
+        wrist = np.angle(np.exp(1j * (_yaw_of(world.arm.T_world_flange()) - yaw0)))
         if T[2, 3] < rim_z:  # pressed on the rim: the peg keeps its yaw, the wrist turns past it
             if state["pressed_yaw"] is None:
                 state["pressed_yaw"] = wrist + state["offset"]
@@ -463,7 +461,7 @@ def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does
         else:
             state["pressed_yaw"] = None
         T[:3, :3] = so3_exp([0.0, 0.0, wrist + state["offset"]]) @ T[:3, :3]
-        T[2, 3] = max(T[2, 3], rim_z if abs(yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
+        T[2, 3] = max(T[2, 3], rim_z if abs(_yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
         return T
 
     world.T_world_peg = slipping_when_pressed
@@ -475,7 +473,7 @@ def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does
         assert seated and depth < 0.001
     else:
         assert not seated and depth >= 0.025
-        assert abs(yaw_of(world.T_world_peg())) > np.radians(3.0)  # still off: it never followed
+        assert abs(_yaw_of(world.T_world_peg())) > np.radians(3.0)  # still off: it never followed
 
 
 def test_spiral_gives_up_on_a_peg_turned_far_in_the_fingers_but_not_on_a_passing_tilt() -> None:

@@ -244,6 +244,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
     """
+    def yaw_swing(pushed_s: float) -> float:
+        # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
+        ts = max(0.0, pushed_s - yaw_search_after_s)
+        return yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
+
     t0 = ctx.clock.now()
     T_peg0, _ = ctx.poses()
     drag_ref = ctx.arm.T_cmd()[:2, 3] - T_peg0[:2, 3]  # the hand's offset from the peg as it starts
@@ -320,9 +325,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             tilted_hover_s += action_s
         hover = hover or tilted_hover
         if yaw_error is not None and np.isfinite(hover_yaw_rad):
-            ts = max(0.0, pushed_s - yaw_search_after_s)
-            swing = yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
-            yaw_off = yaw_error(T_peg, T_hole) - swing
+            yaw_off = yaw_error(T_peg, T_hole) - yaw_swing(pushed_s)
             if not hover and not entered and abs(yaw_off) > hover_yaw_rad and yaw_hover_s < max_hover_s:
                 hover = True
                 yaw_hover_s += action_s
@@ -373,8 +376,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
-            ts = max(0.0, pushed_s - yaw_search_after_s)  # this action's swing (pushed_s has moved on)
-            swing = yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
+            swing = yaw_swing(pushed_s)  # this action's swing (pushed_s has moved on since the hover read it)
             yaw_step = float(np.clip(-yaw_gain * (yaw_error(T_peg, T_hole) - swing), -max_yaw_step_rad, max_yaw_step_rad))
             # A peg that slips in the fingers does not follow the wrist: bound the total turn so
             # the servo cannot wind the wrist into its joint limit.
