@@ -53,6 +53,10 @@ HOLD_WEAK_TURN = 0.05
 # hand: its yaw was held there while the rim turned it 10 deg in the fingers, unseen, and the
 # spiral timed out (traced, learned rectangle seed 6).
 HOLD_WEAK_TURN_OUTLINE_BELOW = 0.2
+# ...and not for the first frames after a (re)start on the table: the single-shot estimate's yaw is
+# 0.06-0.35 deg off on the pear (seeds 0-5), and unheld ICP on the still peg brings it to 0.00-0.10
+# within a second (scratch measurement, 30 frames; the fingers, which walked it off, are away then).
+SETTLE_FRAMES = 15
 # Smoothing (smooth_gain): a polished pose that moved less than SMOOTH_WITHIN_* from the frame's
 # prediction is moved only that fraction of the way there. Within it the motion is mostly the depth
 # noise (a small circle standing on the table: 0.056 mm per axis from frame to frame, 0.01 mm of
@@ -111,8 +115,22 @@ class LearnedTracker(Tracker):
         self._hold_weak_turn = {m.name: HOLD_WEAK_TURN if m.name not in static
                                 and m.own_turn_observability < HOLD_WEAK_TURN_OUTLINE_BELOW else 0.0
                                 for m in models}
+        self._settle_left: dict[str, int] = {}
         self.renderer = PriorRenderer(models)
         self._icp_renderer = PriorRenderer(models, crop_px=ICP_RENDER_PX) if icp_polish else None
+
+    def _on_initialized(self, names: list[str]) -> None:
+        for name in names:
+            if self._hold_weak_turn.get(name, 0.0) > 0:
+                self._settle_left[name] = SETTLE_FRAMES
+
+    def _weak_turn_hold(self, name: str) -> float:
+        """The hold for this frame: none while a peg on the table settles after a (re)start."""
+        if self._settle_left.get(name, 0) > 0 and not self.is_carried(name):
+            self._settle_left[name] -= 1
+            return 0.0
+        self._settle_left.pop(name, None)
+        return self._hold_weak_turn[name]
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
         K = self.camera.intrinsics
@@ -172,7 +190,7 @@ class LearnedTracker(Tracker):
                                        remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
                                        start_margin=POLISH_START_MARGIN,
-                                       hold_weak_turn=self._hold_weak_turn[name])
+                                       hold_weak_turn=self._weak_turn_hold(name))
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name]):
