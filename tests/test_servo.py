@@ -540,3 +540,26 @@ def test_spiral_goes_on_with_the_hand_where_the_arm_cannot_reach_its_step() -> N
     assert all(np.allclose(q, held[0]) for q in held)  # the arm held while it could not step
     assert not np.allclose(world.arm.joint_positions(), held[0])  # and stepped again after
     assert ctx.log.hand_actions >= 14  # 0.2 s actions for 3 s, through the refused ones too
+
+
+def test_the_controller_rescans_a_held_turn_only_where_the_tracker_can_and_holds_still_first():
+    from tightfit.control.insert import RESCAN_STILL_S, _rescan_own_turn
+
+    class Scanning:
+        def __init__(self, applies):
+            self.applies, self.scanned_at = applies, None
+
+        def own_turn_scan_applies(self, name):
+            return self.applies
+
+        def rescan_own_turn(self, name):
+            self.scanned_at = clock.now()
+            return 0.05
+
+    clock = FakeClock()
+    assert _rescan_own_turn(object(), "pear", clock) == 0.0 and clock.now() == 0.0  # a tracker without it
+    not_held = Scanning(False)
+    assert _rescan_own_turn(not_held, "pear", clock) == 0.0 and not_held.scanned_at is None and clock.now() == 0.0
+    held = Scanning(True)
+    assert _rescan_own_turn(held, "pear", clock) == 0.05
+    assert held.scanned_at == pytest.approx(RESCAN_STILL_S)

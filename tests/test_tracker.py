@@ -419,3 +419,38 @@ def test_a_pear_on_the_table_settles_its_yaw_after_a_start_then_holds_it(monkeyp
             assert peg.name not in tr._settle_left  # held from here on
     finally:
         wc.close()
+
+
+def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none(monkeypatch):
+    """Held 5 deg off in yaw (the hold keeps it there frame after frame), the pear's turn is
+    found by rescan_own_turn's scan; a round peg's turn is not scanned at all."""
+    from tightfit.perception import learned
+    from tightfit.perception.se3 import make_T, so3_exp, yaw_error_rad
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    monkeypatch.setattr(learned, "SETTLE_FRAMES", 0)
+    wc = Workcell(WorkcellConfig(peg="pear", seed=3))
+    try:
+        peg, hole = workcell_models("pear")
+        gt = wc.ground_truth()
+        T0 = gt.T_world_peg()
+        R = so3_exp(T0[:3, 2] * np.radians(5.0))
+        c = T0[:3, :3] @ peg.centre + T0[:3, 3]
+        tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
+        tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
+        tr.spin(3 / 30)
+
+        def yaw_off():
+            return np.degrees(yaw_error_rad(tr.get_poses()[peg.name].T_world_obj, T0, list(peg.symmetries)))
+
+        assert abs(yaw_off() - 5.0) < 0.1  # held
+        assert tr.own_turn_scan_applies(peg.name) and not tr.own_turn_scan_applies(hole.name)
+        turned = np.degrees(tr.rescan_own_turn(peg.name))
+        assert -6.5 < turned < -3.5, turned
+        assert yaw_off() < 1.5
+    finally:
+        wc.close()
+    round_peg, round_hole = workcell_models("small_circle")
+    tr = learned.LearnedTracker(SimpleNamespace(T_world_cam=np.eye(4)), None, [round_peg, round_hole])
+    assert not tr.own_turn_scan_applies(round_peg.name) and tr.rescan_own_turn(round_peg.name) == 0.0

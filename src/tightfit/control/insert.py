@@ -75,6 +75,7 @@ RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hol
 # 200 deg turn) the tracked yaw was 47 deg off at the end of it; at 60 deg/s, within 1.2 deg
 # (traced, pear seed 3).
 ALIGN_YAW_RATE_RAD_S = np.radians(60.0)
+RESCAN_STILL_S = 0.3  # the hand holds still this long before a tracker rescans a held peg's own turn
 MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
 
 
@@ -269,6 +270,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             T_flange_peg = _translate(0.0, 0.0, NOMINAL_HANG_M + peg.height_m) @ np.diag([1.0, -1.0, -1.0, 1.0])
         T_flange_peg_held = T_flange_peg
         plan_around_held_peg(T_flange_peg)
+        _rescan_own_turn(tracker, peg.peg_name, clock)  # the closing fingers may have turned it
         # Match the hole's yaw now, high above everything, while the peg is upright: the hand
         # cannot turn it about the vertical, and a large wrist turn later would sweep it around.
         log.phase("align_yaw", clock.now())
@@ -327,6 +329,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         rotation_servo(ctx, lambda T_peg, T_hole: T_hole[:3, 2], config.beta_f_rad,
                        max_actions=config.max_rotation_actions, relieve=ease_push)
         _align_yaw(ctx, symmetry)
+        if _rescan_own_turn(tracker, peg.peg_name, clock):  # and the turns in the hand since
+            _align_yaw(ctx, symmetry)
         log.phase("spiral", clock.now())
         timeout = min(config.spiral_timeout_s, deadline - DEADLINE_MARGIN_S - clock.now())
         seated = spiral_insertion(ctx, config.seated_tol_m, timeout, config.spiral_amplitude_rad,
@@ -562,6 +566,16 @@ def _plausible_hang(T_flange_peg: NDArray[np.float64], height_m: float) -> bool:
     top = (T_flange_peg @ [0.0, 0.0, height_m, 1.0])[:3]
     upright = -T_flange_peg[2, 2] > np.cos(np.radians(30.0))  # flange z points down
     return bool(upright and 0.05 < top[2] < 0.20 and np.hypot(top[0], top[1]) < 0.03)
+
+
+def _rescan_own_turn(tracker: PoseTracker, name: str, clock: Clock) -> float:
+    """Let a tracker that holds a held peg's poorly seen own turn (the pear's yaw) look for it
+    afresh, with the hand still for RESCAN_STILL_S first: the turn it found (rad), 0 if none."""
+    applies = getattr(tracker, "own_turn_scan_applies", None)
+    if applies is None or not applies(name):
+        return 0.0
+    clock.sleep(RESCAN_STILL_S)
+    return tracker.rescan_own_turn(name)
 
 
 def _redetect(tracker: PoseTracker, names: list[str]) -> bool:

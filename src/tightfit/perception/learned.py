@@ -60,6 +60,19 @@ HOLD_WEAK_TURN_OUTLINE_BELOW = 0.2
 # seed 9100: estimated 2.4 deg off, which ICP walked to 31 deg in 30 frames, the settle to 5.5).
 SETTLE_FRAMES = 15
 SETTLE_MAX_TURN_RAD = float(np.radians(1.0))
+# Where the turn is held, a scan on request (rescan_own_turn, which the controller calls with the
+# hand still) looks for it: each candidate turn about the own axis, its other directions refined by
+# held-turn ICP, is scored by the mean depth residual (clipped at RESIDUAL_CLIP_M). Traced, learned
+# pear seed 1: the grasp had turned it 2.0 deg unseen, the scan's best was 2 deg; over the hole 7.3
+# deg, best 6 deg; where the view leaves a broad valley (7.4 deg, best 19, -20..-6 within 0.04 mm)
+# the scan says nothing. It answers only for a dip: the candidates within SCAN_NEAR_M of the best
+# span at most SCAN_SHARP_RAD, away from the scan's ends, and beat the held turn by SCAN_GAIN_M.
+SCAN_SPAN_RAD = float(np.radians(20.0))
+SCAN_STEP_RAD = float(np.radians(1.0))
+SCAN_NEAR_M = 0.00003
+SCAN_SHARP_RAD = float(np.radians(4.0))
+SCAN_GAIN_M = 0.00003
+RESIDUAL_CLIP_M = 0.004
 # Smoothing (smooth_gain): a polished pose that moved less than SMOOTH_WITHIN_* from the frame's
 # prediction is moved only that fraction of the way there. Within it the motion is mostly the depth
 # noise (a small circle standing on the table: 0.056 mm per axis from frame to frame, 0.01 mm of
@@ -223,6 +236,42 @@ class LearnedTracker(Tracker):
             out[name] = (T, float(agree), ok)
         return out
 
+    def own_turn_scan_applies(self, name: str) -> bool:
+        """Whether rescan_own_turn can look at this object (its own turn is held, and tracked)."""
+        s = self._state.get(name)
+        return (self._icp_renderer is not None and self._hold_weak_turn.get(name, 0.0) > 0
+                and s is not None and not s.lost)
+
+    def rescan_own_turn(self, name: str) -> float:
+        """Scan the held object's turn about its own axis on the newest frame (see SCAN_SPAN_RAD)
+        and take the best turn where the depth shows a clear dip: the turn applied (rad; 0 where
+        none). Call it with the object still: the scan is one frame's."""
+        if not self.own_turn_scan_applies(name):
+            return 0.0
+        m, K, s = self.models[name], self.camera.intrinsics, self._state[name]
+        frame = self._latest_frame()
+        others = [(n, o.T_cam_obj) for n, o in self._state.items() if n != name]
+        turns = np.arange(-SCAN_SPAN_RAD, SCAN_SPAN_RAD + 1e-9, SCAN_STEP_RAD)
+        poses, residuals = [], []
+        for a in turns:
+            T = _turned(s.T_cam_obj, m, float(a))
+            for _ in range(2):  # the other directions follow the candidate turn (held: ratio 1.0)
+                T, _, _ = icp_step(self._icp_renderer, m, T, frame, K, tol_m=POLISH_TOL_M, others=others,
+                                   hold_weak_turn=1.0)
+            _, d, win = self._icp_renderer.render(name, T, K)
+            _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d.shape[0])
+            poses.append(T)
+            residuals.append(depth_residual(d, d_obs))
+        r = np.asarray(residuals)
+        k, k0 = int(np.argmin(r)), len(turns) // 2
+        near = np.flatnonzero(r <= r[k] + SCAN_NEAR_M)
+        if (k == k0 or not np.isfinite(r[k]) or r[k0] - r[k] < SCAN_GAIN_M or near.min() == 0
+                or near.max() == len(turns) - 1 or turns[near.max()] - turns[near.min()] > SCAN_SHARP_RAD + 1e-9):
+            return 0.0
+        s.T_cam_obj = poses[k]
+        s.velocity_m_s = None
+        return float(turns[k])
+
     def _within_settle_turn(self, name: str, T: NDArray) -> NDArray:
         """T with its own-axis turn since the (re)start bounded to SETTLE_MAX_TURN_RAD."""
         m = self.models[name]
@@ -251,6 +300,15 @@ class LearnedTracker(Tracker):
         scores = [depth_agreement(self.renderer.render(name, T_, K, win)[1], o_d, POLISH_TOL_M)[0]
                   for T_ in (T_start, T_step)]
         return T_step if scores[1] > scores[0] else T_start
+
+
+def depth_residual(rendered_depth: NDArray, observed_depth: NDArray, clip_m: float = RESIDUAL_CLIP_M) -> float:
+    """Mean depth difference (clipped to clip_m) over the rendered model's pixels that have an
+    observed depth not in front of them (occluders, e.g. fingers, do not count); inf if none."""
+    judged = (rendered_depth > 0) & (observed_depth > 0) & (observed_depth - rendered_depth > -0.006)
+    if judged.sum() < 10:
+        return float("inf")
+    return float(np.mean(np.minimum(np.abs(observed_depth - rendered_depth)[judged], clip_m)))
 
 
 def _turned(T: NDArray, m: ObjectModel, angle_rad: float) -> NDArray:
