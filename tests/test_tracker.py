@@ -384,44 +384,7 @@ def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
     assert HOLD_WEAK_TURN_OUTLINE_BELOW < seen["rectangle"] < seen["triangle"]
 
 
-@pytest.mark.parametrize("settle, start_off_deg", [(True, 0.8), (False, 0.8), (True, 3.0)])
-def test_a_pear_on_the_table_settles_its_yaw_after_a_start_then_holds_it(monkeypatch, settle, start_off_deg):
-    """Started off in yaw on the table, the pear's yaw (which the hold keeps at the prediction)
-    is refined by ICP for the first SETTLE_FRAMES only, and by at most SETTLE_MAX_TURN_RAD:
-    without the settle it stays off; from 3 deg off it comes 1 deg nearer."""
-    from tightfit.perception import learned
-    from tightfit.perception.se3 import make_T, so3_exp, yaw_error_rad
-    from tightfit.sim.tracking_models import workcell_models
-    from tightfit.sim.workcell import Workcell, WorkcellConfig
-
-    if not settle:
-        monkeypatch.setattr(learned, "SETTLE_FRAMES", 0)
-    wc = Workcell(WorkcellConfig(peg="pear", seed=3))
-    try:
-        peg, hole = workcell_models("pear")
-        gt = wc.ground_truth()
-        T0 = gt.T_world_peg()
-        R = so3_exp(T0[:3, 2] * np.radians(start_off_deg))  # about its own axis, through its centre
-        c = T0[:3, :3] @ peg.centre + T0[:3, 3]
-        tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
-        assert tr._hold_weak_turn[peg.name] > 0
-        tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
-        tr.spin((learned.SETTLE_FRAMES + 1) / 30)
-        yaw = np.degrees(yaw_error_rad(tr.get_poses()[peg.name].T_world_obj, T0, list(peg.symmetries)))
-        bound = np.degrees(learned.SETTLE_MAX_TURN_RAD)
-        if not settle:
-            assert abs(yaw - start_off_deg) < 0.05, yaw
-        elif start_off_deg < bound:
-            assert yaw < 0.3, yaw
-        else:
-            assert start_off_deg - bound - 0.05 < yaw < start_off_deg - bound + 0.3, yaw
-        if settle:
-            assert peg.name not in tr._settle_left  # held from here on
-    finally:
-        wc.close()
-
-
-def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none(monkeypatch):
+def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():
     """Held 5 deg off in yaw (the hold keeps it there frame after frame), the pear's turn is
     found by rescan_own_turn's scan; a round peg's turn is not scanned at all."""
     from tightfit.perception import learned
@@ -429,7 +392,6 @@ def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none(monkeypatch)
     from tightfit.sim.tracking_models import workcell_models
     from tightfit.sim.workcell import Workcell, WorkcellConfig
 
-    monkeypatch.setattr(learned, "SETTLE_FRAMES", 0)
     wc = Workcell(WorkcellConfig(peg="pear", seed=3))
     try:
         peg, hole = workcell_models("pear")

@@ -53,13 +53,6 @@ HOLD_WEAK_TURN = 0.05
 # hand: its yaw was held there while the rim turned it 10 deg in the fingers, unseen, and the
 # spiral timed out (traced, learned rectangle seed 6).
 HOLD_WEAK_TURN_OUTLINE_BELOW = 0.2
-# ...and not for the first frames after a (re)start on the table: the single-shot estimate's yaw is
-# 0.06-0.35 deg off on the pear (seeds 0-5), and unheld ICP on the still peg brings it to 0.00-0.10
-# within a second (30 frames of a still scene; the fingers, which walked it off, are away then).
-# Bounded: seen from some sides the pear's yaw is lost on the table too (tracker benchmark in-hand
-# seed 9100: estimated 2.4 deg off, which ICP walked to 31 deg in 30 frames, the settle to 5.5).
-SETTLE_FRAMES = 15
-SETTLE_MAX_TURN_RAD = float(np.radians(1.0))
 # Where the turn is held, a scan on request (rescan_own_turn, which the controller calls with the
 # hand still) looks for it: each candidate turn about the own axis, its other directions refined by
 # held-turn ICP, is scored by the mean depth residual (clipped at RESIDUAL_CLIP_M). Traced, learned
@@ -131,25 +124,8 @@ class LearnedTracker(Tracker):
         self._hold_weak_turn = {m.name: HOLD_WEAK_TURN if m.name not in static
                                 and m.own_turn_observability < HOLD_WEAK_TURN_OUTLINE_BELOW else 0.0
                                 for m in models}
-        self._settle_left: dict[str, int] = {}
-        self._settle_start: dict[str, NDArray] = {}  # camera-frame pose at the (re)start
         self.renderer = PriorRenderer(models)
         self._icp_renderer = PriorRenderer(models, crop_px=ICP_RENDER_PX) if icp_polish else None
-
-    def _on_initialized(self, names: list[str]) -> None:
-        for name in names:
-            if self._hold_weak_turn.get(name, 0.0) > 0 and SETTLE_FRAMES > 0:
-                self._settle_left[name] = SETTLE_FRAMES
-                self._settle_start[name] = self._state[name].T_cam_obj.copy()
-
-    def _weak_turn_hold(self, name: str) -> float:
-        """The hold for this frame: none while a peg on the table settles after a (re)start."""
-        if self._settle_left.get(name, 0) > 0 and not self.is_carried(name):
-            self._settle_left[name] -= 1
-            return 0.0
-        self._settle_left.pop(name, None)
-        self._settle_start.pop(name, None)
-        return self._hold_weak_turn[name]
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
         K = self.camera.intrinsics
@@ -199,7 +175,6 @@ class LearnedTracker(Tracker):
                 # often closer, and an unchecked network step (a peg half inside its hole reads
                 # as a shorter one) slid a peg 6 mm down its axis and lost it.
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
-                hold = self._weak_turn_hold(name)
                 # Poorly constrained directions stay at the carried prediction only for a round
                 # peg (its side under the palm does not fix its slide along its axis; without
                 # this, large and small circle seed 0 failed). On a prism the frozen directions
@@ -210,7 +185,7 @@ class LearnedTracker(Tracker):
                                        remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
                                        start_margin=POLISH_START_MARGIN,
-                                       hold_weak_turn=hold)
+                                       hold_weak_turn=self._hold_weak_turn[name])
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name]):
@@ -223,8 +198,6 @@ class LearnedTracker(Tracker):
                 if T_icp is not T:
                     T = T_icp
                     self.polish_kept += 1
-                if name in self._settle_left:
-                    T = self._within_settle_turn(name, T)
                 if self.smooth_gain.get(name, 1.0) < 1.0:
                     T = _smoothed(T_pred, T, self.models[name], self.smooth_gain[name])
             _, d_new, _ = self.renderer.render(name, T, K, win)
@@ -271,14 +244,6 @@ class LearnedTracker(Tracker):
         s.T_cam_obj = poses[k]
         s.velocity_m_s = None
         return float(turns[k])
-
-    def _within_settle_turn(self, name: str, T: NDArray) -> NDArray:
-        """T with its own-axis turn since the (re)start bounded to SETTLE_MAX_TURN_RAD."""
-        m = self.models[name]
-        T_start = self._settle_start[name]
-        own = float(delta_between(T_start, T, m.centre)[1] @ T_start[:3, 2])
-        excess = own - float(np.clip(own, -SETTLE_MAX_TURN_RAD, SETTLE_MAX_TURN_RAD))
-        return _turned(T, m, -excess) if excess else T
 
     def _bounded_step(self, name: str, T_pred: NDArray, T_icp: NDArray, T_start: NDArray, win, o_d: NDArray) -> NDArray:
         """ICP's answer moved further than an object moves in a frame: go the bounded step toward
