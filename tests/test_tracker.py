@@ -384,6 +384,29 @@ def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
     assert HOLD_WEAK_TURN_OUTLINE_BELOW < seen["rectangle"] < seen["triangle"]
 
 
+def test_a_scan_answers_only_for_a_clear_dip():
+    """_clear_dip: a sharp dip is taken even beside a far basin at the scan's end (the pear over
+    the hole, traced); a broad valley, a dip no deeper than the held turn, or an equal dip nearer
+    the held turn get no answer."""
+    from tightfit.perception.learned import _clear_dip
+
+    turns = np.radians(np.arange(-20.0, 20.5, 1.0))
+    i = {int(round(d)): n for n, d in enumerate(np.degrees(turns))}
+    dip = 1000e-6 + 30e-6 * np.abs(np.degrees(turns) + 5.0)  # 30 um a degree either side of -5
+    assert _clear_dip(turns, dip) == i[-5]
+    with_far_basin = dip.copy()
+    with_far_basin[:3] = 1010e-6  # -20..-18: as good within SCAN_NEAR_M, farther from the held turn
+    assert _clear_dip(turns, with_far_basin) == i[-5]
+    broad = 1000e-6 + 2e-6 * np.abs(np.degrees(turns) + 12.0)  # -20..-6 within 30 um: a valley
+    assert _clear_dip(turns, broad) is None
+    flat_here = np.full_like(turns, 1000e-6)
+    flat_here[i[-5]] = 990e-6  # beats the held turn by 10 um only
+    assert _clear_dip(turns, flat_here) is None
+    nearer_too = dip.copy()
+    nearer_too[i[2]] = 1010e-6  # an as-good candidate nearer the held turn: ambiguous
+    assert _clear_dip(turns, nearer_too) is None
+
+
 def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():
     """Held 5 deg off in yaw (the hold keeps it there frame after frame), the pear's turn is
     found by rescan_own_turn's scan; a round peg's turn is not scanned at all."""

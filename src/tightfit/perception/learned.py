@@ -58,8 +58,9 @@ HOLD_WEAK_TURN_OUTLINE_BELOW = 0.2
 # held-turn ICP, is scored by the mean depth residual (clipped at RESIDUAL_CLIP_M). Traced, learned
 # pear seed 1: the grasp had turned it 2.0 deg unseen, the scan's best was 2 deg; over the hole 7.3
 # deg, best 6 deg; where the view leaves a broad valley (7.4 deg, best 19, -20..-6 within 0.04 mm)
-# the scan says nothing. It answers only for a dip: the candidates within SCAN_NEAR_M of the best
-# span at most SCAN_SHARP_RAD, away from the scan's ends, and beat the held turn by SCAN_GAIN_M.
+# the scan says nothing. It answers only for a clear dip (_clear_dip): the run of candidates within
+# SCAN_NEAR_M of the best spans at most SCAN_SHARP_RAD, away from the scan's ends, and beats the
+# held turn by SCAN_GAIN_M.
 SCAN_SPAN_RAD = float(np.radians(20.0))
 SCAN_STEP_RAD = float(np.radians(1.0))
 SCAN_NEAR_M = 0.00003
@@ -114,6 +115,7 @@ class LearnedTracker(Tracker):
         torch.set_num_threads(threads)
         self.net = load_network(path)
         self.rotation_net = None if rotation_weights is None else load_network(rotation_weights)
+        self.last_own_turn_scan: tuple[NDArray, NDArray] | None = None  # (turns rad, residuals m)
         self.iterations = iterations
         self.icp_polish = icp_polish
         self.network_rotation = network_rotation
@@ -236,10 +238,9 @@ class LearnedTracker(Tracker):
             poses.append(T)
             residuals.append(depth_residual(d, d_obs))
         r = np.asarray(residuals)
-        k, k0 = int(np.argmin(r)), len(turns) // 2
-        near = np.flatnonzero(r <= r[k] + SCAN_NEAR_M)
-        if (k == k0 or not np.isfinite(r[k]) or r[k0] - r[k] < SCAN_GAIN_M or near.min() == 0
-                or near.max() == len(turns) - 1 or turns[near.max()] - turns[near.min()] > SCAN_SHARP_RAD + 1e-9):
+        self.last_own_turn_scan = (turns, r)  # for traces and tests: the residual over the scan
+        k = _clear_dip(turns, r)
+        if k is None:
             return 0.0
         s.T_cam_obj = poses[k]
         s.velocity_m_s = None
@@ -274,6 +275,33 @@ def depth_residual(rendered_depth: NDArray, observed_depth: NDArray, clip_m: flo
     if judged.sum() < 10:
         return float("inf")
     return float(np.mean(np.minimum(np.abs(observed_depth - rendered_depth)[judged], clip_m)))
+
+
+def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
+    """The index of a scan's best turn where it is a clear dip, else None: the run of candidates
+    around the best that stay within SCAN_NEAR_M of it spans at most SCAN_SHARP_RAD and touches
+    neither end of the scan, the best beats the held turn (the middle) by SCAN_GAIN_M, and no
+    other candidate as good lies nearer the held turn (the hand turns a peg a few degrees, so the
+    nearer of two dips is the likelier; the farther alone is no reason to doubt the nearer: traced,
+    learned pear seed 1 over the hole, 5.0 deg off, a sharp dip at 5 and a second basin at the
+    scan's end from a candidate whose ICP slid elsewhere)."""
+    r = np.asarray(residuals, dtype=float)
+    k, k0 = int(np.argmin(r)), len(r) // 2
+    if k == k0 or not np.isfinite(r[k]) or r[k0] - r[k] < SCAN_GAIN_M:
+        return None
+    near = r <= r[k] + SCAN_NEAR_M
+    lo, hi = k, k
+    while lo > 0 and near[lo - 1]:
+        lo -= 1
+    while hi < len(r) - 1 and near[hi + 1]:
+        hi += 1
+    if lo == 0 or hi == len(r) - 1 or turns[hi] - turns[lo] > SCAN_SHARP_RAD + 1e-9:
+        return None
+    elsewhere = np.flatnonzero(near)
+    elsewhere = elsewhere[(elsewhere < lo) | (elsewhere > hi)]
+    if np.any(np.abs(turns[elsewhere]) < abs(turns[k])):
+        return None
+    return k
 
 
 def _turned(T: NDArray, m: ObjectModel, angle_rad: float) -> NDArray:
