@@ -386,8 +386,8 @@ def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
 
 def test_a_scan_answers_only_for_a_clear_dip():
     """_clear_dip: a sharp dip is taken even beside a far basin at the scan's end (the pear over
-    the hole, traced); a broad valley, a dip no deeper than the held turn, or an equal dip nearer
-    the held turn get no answer."""
+    the hole, traced); a broad valley, a dip no deeper than the held turn, an equal dip nearer the
+    held turn, or a dip in a jagged curve get no answer."""
     from tightfit.perception.learned import _clear_dip
 
     turns = np.radians(np.arange(-20.0, 20.5, 1.0))
@@ -405,6 +405,9 @@ def test_a_scan_answers_only_for_a_clear_dip():
     nearer_too = dip.copy()
     nearer_too[i[2]] = 1010e-6  # an as-good candidate nearer the held turn: ambiguous
     assert _clear_dip(turns, nearer_too) is None
+    jagged = 600e-6 + 80e-6 * (np.arange(len(turns)) % 2)  # ICP jumping between basins
+    jagged[i[-3]] = 520e-6  # a one-candidate "dip" no deeper than the curve's own jumps
+    assert _clear_dip(turns, jagged) is None
 
 
 def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():

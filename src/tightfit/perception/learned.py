@@ -66,6 +66,12 @@ SCAN_STEP_RAD = float(np.radians(1.0))
 SCAN_NEAR_M = 0.00003
 SCAN_SHARP_RAD = float(np.radians(4.0))
 SCAN_GAIN_M = 0.00003
+# ...and the dip stands out of the curve's own roughness: the mean of the candidates 2-4 steps to
+# either side lies SCAN_ROUGH_FACTOR times the median |second difference| of the scan above it.
+# Seen near the rim the per-candidate ICP jumps between basins and the curve is jagged (traced,
+# learned pear seed 3: median 40-115 um, a one-candidate "dip" in it) where a clear view gives a
+# smooth one (seed 1: 9-12 um).
+SCAN_ROUGH_FACTOR = 3.0
 RESIDUAL_CLIP_M = 0.004
 # Smoothing (smooth_gain): a polished pose that moved less than SMOOTH_WITHIN_* from the frame's
 # prediction is moved only that fraction of the way there. Within it the motion is mostly the depth
@@ -280,11 +286,12 @@ def depth_residual(rendered_depth: NDArray, observed_depth: NDArray, clip_m: flo
 def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     """The index of a scan's best turn where it is a clear dip, else None: the run of candidates
     around the best that stay within SCAN_NEAR_M of it spans at most SCAN_SHARP_RAD and touches
-    neither end of the scan, the best beats the held turn (the middle) by SCAN_GAIN_M, and no
-    other candidate as good lies nearer the held turn (the hand turns a peg a few degrees, so the
-    nearer of two dips is the likelier; the farther alone is no reason to doubt the nearer: traced,
-    learned pear seed 1 over the hole, 5.0 deg off, a sharp dip at 5 and a second basin at the
-    scan's end from a candidate whose ICP slid elsewhere)."""
+    neither end of the scan, the best beats the held turn (the middle) by SCAN_GAIN_M and stands
+    out of the curve's roughness (SCAN_ROUGH_FACTOR), and no other candidate as good lies nearer
+    the held turn (the hand turns a peg a few degrees, so the nearer of two dips is the likelier;
+    the farther alone is no reason to doubt the nearer: traced, learned pear seed 1 over the hole,
+    5.0 deg off, a sharp dip at 5 and a second basin at the scan's end from a candidate whose ICP
+    slid elsewhere)."""
     r = np.asarray(residuals, dtype=float)
     k, k0 = int(np.argmin(r)), len(r) // 2
     if k == k0 or not np.isfinite(r[k]) or r[k0] - r[k] < SCAN_GAIN_M:
@@ -300,6 +307,10 @@ def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     elsewhere = np.flatnonzero(near)
     elsewhere = elsewhere[(elsewhere < lo) | (elsewhere > hi)]
     if np.any(np.abs(turns[elsewhere]) < abs(turns[k])):
+        return None
+    rough = float(np.median(np.abs(np.diff(r, 2))))
+    sides = [r[max(k - 4, 0):max(k - 1, 0)], r[k + 2:k + 5]]
+    if any(len(x) == 0 for x in sides) or min(float(x.mean()) for x in sides) - r[k] < SCAN_ROUGH_FACTOR * rough:
         return None
     return k
 
