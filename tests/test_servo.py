@@ -438,6 +438,48 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
         assert not seated and depth >= 0.025
 
 
+def test_spiral_rescans_a_held_yaw_after_pushing_on_the_rim_and_goes_in_once_it_reads_true() -> None:
+    """As above (the yaw read 5 deg off, no yaw search), but a rescan finds the tracker's yaw
+    error: it is called once rescan_every_s of pushing has passed, and then the peg goes in."""
+    world = FakeWorld()
+    hang = world.T_world_peg
+    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]
+    rim_z = world.T_world_hole[2, 3] + 0.025
+    yaw0 = _yaw_of(world.arm.T_world_flange())
+
+    def turning_with_the_wrist():
+        T = hang()
+        turn = np.angle(np.exp(1j * (_yaw_of(world.arm.T_world_flange()) - yaw0)))
+        T[:3, :3] = so3_exp([0.0, 0.0, turn]) @ T[:3, :3]
+        T[2, 3] = max(T[2, 3], rim_z if abs(_yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
+        return T
+
+    world.T_world_peg = turning_with_the_wrist
+    clean = world.get_poses
+    bias = [np.radians(5.0)]
+
+    def yaw_biased():
+        poses = clean()
+        T = poses["peg"].T_world_obj.copy()
+        T[:3, :3] = so3_exp([0.0, 0.0, bias[0]]) @ T[:3, :3]
+        poses["peg"] = ObjectPose("peg", T, 1.0, False, world.clock.now())
+        return poses
+
+    world.get_poses = yaw_biased
+    called_at = []
+
+    def rescan():
+        called_at.append(world.clock.now())
+        found, bias[0] = -bias[0], 0.0
+        return found
+
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=100, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
+                              rescan=rescan, rescan_every_s=8.0)
+    assert seated and world.T_world_peg()[2, 3] - world.T_world_hole[2, 3] < 0.001
+    assert len(called_at) == 1 and 7.5 <= called_at[0] < 20.0  # after ~8 s of pushing
+
+
 @pytest.mark.parametrize("hover_yaw_rad", [np.inf, np.radians(0.5)])
 def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does_not_follow(hover_yaw_rad) -> None:
     """The peg reads (truly) 4 deg off the hole's yaw. Pressed on the rim it does not turn with the

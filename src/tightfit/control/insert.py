@@ -348,7 +348,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   max_yaw_turn_rad=config.spiral_max_yaw_turn_rad,
                                   yaw_search_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_yaw_search_rad,
                                   yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
-                                  if config.spiral_yaw_servo else None)
+                                  if config.spiral_yaw_servo else None,
+                                  rescan=lambda: _rescan_own_turn(tracker, peg.peg_name, clock),
+                                  rescan_every_s=config.spiral_rescan_every_s)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

@@ -205,7 +205,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      yaw_search_after_s: float = 20.0, yaw_search_period_s: float = 30.0,
                      yaw_search_in_m: float = 0.003, resume_when_straight: bool = False,
                      hover_when_tilted: bool = False, grip_command: NDArray | None = None,
-                     max_grip_offset_rad: float = float("inf"), hover_yaw_rad: float = float("inf")) -> bool:
+                     max_grip_offset_rad: float = float("inf"), hover_yaw_rad: float = float("inf"),
+                     rescan: Callable[[], float] | None = None, rescan_every_s: float = 8.0) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -240,6 +241,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     hover_yaw_rad: a peg on the rim whose tracked yaw is off the servo's target by more than this
     hovers while the wrist turns it, on a max_hover_s budget of its own: pressed on the rim it does
     not follow the wrist (traced, oracle rectangle seed 3: 3.5-4.4 deg off for 100 s).
+    rescan: called (with the hand still, it blocks) after every rescan_every_s of pushing on the
+    rim without going in; it lets the tracker look afresh for a yaw that it holds (the pear's, in
+    the fingers) and returns the turn it found (rad, 0 if none). A found turn restarts the yaw
+    search's clock: the yaw is read again, the swing need not search it (traced, learned pear
+    seed 4: the rim turned the held peg 4.9 deg in 20 s of spiral, unseen, until the search's
+    swing tipped it out of the fingers).
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
@@ -259,6 +266,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     yaw_hover_s = 0.0
     yaw_turned = 0.0
     pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the yaw search's clock)
+    rescan_at_s = rescan_every_s  # the pushed_s of the next rescan
     low_since = None
     tilted_since = None
     backout_t0, backout_depth0, backout_rise, backout_tilt0 = None, 0.0, 0.0, 0.0
@@ -341,6 +349,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         # of depth error reads a peg on the rim as "entered": that must not stop the search).
         if not hover and depth > ctx.hole_depth_m - yaw_search_in_m:
             pushed_s += action_s
+        if rescan is not None and not entered and pushed_s >= rescan_at_s:
+            rescan_at_s = pushed_s + rescan_every_s
+            if rescan() != 0.0:
+                pushed_s, rescan_at_s = 0.0, rescan_every_s
+                continue  # act on the poses read afresh
         dz = float(np.clip(want_down, -descend_m_s * action_s, descend_m_s * action_s))
         if backing_out and dz < 0:
             if backout_rise - (depth - backout_depth0) > max_preload_m:

@@ -53,6 +53,9 @@ class InsertionConfig:
     # Swing the yaw target this far about the tracked alignment once the peg has pushed on the
     # rim for a while without going in (0: off; see default_config for the pear).
     spiral_yaw_search_rad: float = 0.0
+    # A tracker that holds a held peg's poorly seen yaw (the learned one: pear, hexagon) rescans
+    # it after this long of pushing on the rim without going in (spiral_insertion's rescan).
+    spiral_rescan_every_s: float = 8.0
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
