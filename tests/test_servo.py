@@ -396,6 +396,37 @@ def test_spiral_keeps_every_finger_near_its_grip_while_a_caught_peg_does_not_tur
         assert worst > 0.5
 
 
+def _on_the_rim_read_yaw_off(world: FakeWorld, bias_rad: float) -> list[float]:
+    """Set world up with the peg hanging 0.3 mm over its hole's rim, turning with the wrist; it
+    rests on the rim unless within 1 deg of the hole's yaw, then it goes down to the floor. The
+    tracker reads its yaw off by bias_rad: the returned one-element list, which a test may change."""
+    hang = world.T_world_peg
+    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+    rim_z = world.T_world_hole[2, 3] + 0.025
+    yaw0 = _yaw_of(world.arm.T_world_flange())
+
+    def turning_with_the_wrist():
+        T = hang()
+        turn = np.angle(np.exp(1j * (_yaw_of(world.arm.T_world_flange()) - yaw0)))
+        T[:3, :3] = so3_exp([0.0, 0.0, turn]) @ T[:3, :3]
+        T[2, 3] = max(T[2, 3], rim_z if abs(_yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
+        return T
+
+    world.T_world_peg = turning_with_the_wrist
+    clean = world.get_poses
+    bias = [bias_rad]
+
+    def yaw_biased():
+        poses = clean()
+        T = poses["peg"].T_world_obj.copy()
+        T[:3, :3] = so3_exp([0.0, 0.0, bias[0]]) @ T[:3, :3]
+        poses["peg"] = ObjectPose("peg", T, 1.0, False, world.clock.now())
+        return poses
+
+    world.get_poses = yaw_biased
+    return bias
+
+
 @pytest.mark.parametrize("search_rad", [0.0, np.radians(8.0)])
 def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_rad) -> None:
     """The tracker reads the peg's yaw 5 deg off (a near-round outline in the fingers): the yaw
@@ -403,31 +434,7 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
     only within 1 deg of the hole's yaw. The yaw search swings through that; without it the
     spiral times out."""
     world = FakeWorld()
-    hang = world.T_world_peg
-    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
-    rim_z = world.T_world_hole[2, 3] + 0.025
-
-    yaw0 = _yaw_of(world.arm.T_world_flange())
-
-    def turning_with_the_wrist():
-        T = hang()
-        turn = np.angle(np.exp(1j * (_yaw_of(world.arm.T_world_flange()) - yaw0)))
-        T[:3, :3] = so3_exp([0.0, 0.0, turn]) @ T[:3, :3]
-        # Misaligned it rests on the rim; aligned it goes down to the floor.
-        T[2, 3] = max(T[2, 3], rim_z if abs(_yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
-        return T
-
-    world.T_world_peg = turning_with_the_wrist
-    clean = world.get_poses
-
-    def yaw_biased():
-        poses = clean()
-        T = poses["peg"].T_world_obj.copy()
-        T[:3, :3] = so3_exp([0.0, 0.0, np.radians(5.0)]) @ T[:3, :3]
-        poses["peg"] = ObjectPose("peg", T, 1.0, False, world.clock.now())
-        return poses
-
-    world.get_poses = yaw_biased
+    _on_the_rim_read_yaw_off(world, np.radians(5.0))
     seated = spiral_insertion(_ctx(world), 0.001, timeout_s=100, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
                               yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
                               yaw_search_rad=search_rad)
@@ -442,30 +449,7 @@ def test_spiral_rescans_a_held_yaw_after_pushing_on_the_rim_and_goes_in_once_it_
     """As above (the yaw read 5 deg off, no yaw search), but a rescan finds the tracker's yaw
     error: it is called once rescan_every_s of pushing has passed, and then the peg goes in."""
     world = FakeWorld()
-    hang = world.T_world_peg
-    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]
-    rim_z = world.T_world_hole[2, 3] + 0.025
-    yaw0 = _yaw_of(world.arm.T_world_flange())
-
-    def turning_with_the_wrist():
-        T = hang()
-        turn = np.angle(np.exp(1j * (_yaw_of(world.arm.T_world_flange()) - yaw0)))
-        T[:3, :3] = so3_exp([0.0, 0.0, turn]) @ T[:3, :3]
-        T[2, 3] = max(T[2, 3], rim_z if abs(_yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
-        return T
-
-    world.T_world_peg = turning_with_the_wrist
-    clean = world.get_poses
-    bias = [np.radians(5.0)]
-
-    def yaw_biased():
-        poses = clean()
-        T = poses["peg"].T_world_obj.copy()
-        T[:3, :3] = so3_exp([0.0, 0.0, bias[0]]) @ T[:3, :3]
-        poses["peg"] = ObjectPose("peg", T, 1.0, False, world.clock.now())
-        return poses
-
-    world.get_poses = yaw_biased
+    bias = _on_the_rim_read_yaw_off(world, np.radians(5.0))
     called_at = []
 
     def rescan():
