@@ -387,7 +387,7 @@ def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
 def test_a_scan_answers_only_for_a_clear_dip():
     """_clear_dip: a sharp dip is taken even beside a far basin at the scan's end (the pear over
     the hole, traced); a broad valley, a dip no deeper than the held turn, an equal dip nearer the
-    held turn, or a dip in a jagged curve get no answer."""
+    held turn, or a dip in a jagged stretch of the curve get no answer."""
     from tightfit.perception.learned import _clear_dip
 
     turns = np.radians(np.arange(-20.0, 20.5, 1.0))
@@ -408,6 +408,12 @@ def test_a_scan_answers_only_for_a_clear_dip():
     jagged = 600e-6 + 80e-6 * (np.arange(len(turns)) % 2)  # ICP jumping between basins
     jagged[i[-3]] = 520e-6  # a one-candidate "dip" no deeper than the curve's own jumps
     assert _clear_dip(turns, jagged) is None
+    # Traced, learned pear seed 11 before the spiral, 3.0 deg off (um, -20..+20): a jagged half whose
+    # best candidate (-15) is no dip, and a smooth half with the true one (+3).
+    half_jagged = 1e-6 * np.array([1018, 920, 912, 1077, 901, 862, 1143, 1205, 1182, 1066, 1014, 932, 920, 943, 975,
+                                   1062, 1021, 927, 942, 1020, 967, 934, 911, 901, 909, 920, 943, 982, 1025, 1084,
+                                   1144, 1209, 1285, 1357, 1426, 1510, 1583, 1663, 1752, 1829, 1903], dtype=float)
+    assert _clear_dip(turns, half_jagged) is None
 
 
 def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():

@@ -65,13 +65,16 @@ SCAN_SPAN_RAD = float(np.radians(20.0))
 SCAN_STEP_RAD = float(np.radians(1.0))
 SCAN_NEAR_M = 0.00003
 SCAN_SHARP_RAD = float(np.radians(4.0))
-SCAN_GAIN_M = 0.00003
+SCAN_GAIN_M = 0.00002
 # ...and the dip stands out of the curve's own roughness: the mean of the candidates 2-4 steps to
-# either side lies SCAN_ROUGH_FACTOR times the median |second difference| of the scan above it.
-# Seen near the rim the per-candidate ICP jumps between basins and the curve is jagged (traced,
-# learned pear seed 3: median 40-115 um, a one-candidate "dip" in it) where a clear view gives a
-# smooth one (seed 1: 9-12 um).
+# either side lies SCAN_ROUGH_FACTOR times the median |second difference| of the curve within
+# SCAN_ROUGH_WINDOW steps of it above it. Seen near the rim the per-candidate ICP jumps between
+# basins and the curve is jagged (traced, learned pear seed 3: median 40-115 um, a one-candidate
+# "dip" in it) where a clear view gives a smooth one (seed 1: 9-12 um). The roughness is the dip's
+# own neighbourhood's: pear seed 11 before the spiral, 3.0 deg off, had a jagged half (a "dip" at
+# -15 taken, 18 deg off after it) and a smooth half with the true dip; the whole curve's median hid it.
 SCAN_ROUGH_FACTOR = 3.0
+SCAN_ROUGH_WINDOW = 5
 RESIDUAL_CLIP_M = 0.004
 # Smoothing (smooth_gain): a polished pose that moved less than SMOOTH_WITHIN_* from the frame's
 # prediction is moved only that fraction of the way there. Within it the motion is mostly the depth
@@ -308,7 +311,7 @@ def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     elsewhere = elsewhere[(elsewhere < lo) | (elsewhere > hi)]
     if np.any(np.abs(turns[elsewhere]) < abs(turns[k])):
         return None
-    rough = float(np.median(np.abs(np.diff(r, 2))))
+    rough = float(np.median(np.abs(np.diff(r[max(k - SCAN_ROUGH_WINDOW, 0):k + SCAN_ROUGH_WINDOW + 1], 2))))
     sides = [r[max(k - 4, 0):max(k - 1, 0)], r[k + 2:k + 5]]
     if any(len(x) == 0 for x in sides) or min(float(x.mean()) for x in sides) - r[k] < SCAN_ROUGH_FACTOR * rough:
         return None
