@@ -247,7 +247,7 @@ class LearnedTracker(Tracker):
             poses.append(T)
             residuals.append(depth_residual(d, d_obs))
         r = np.asarray(residuals)
-        self.last_own_turn_scan = (turns, r)  # for traces and tests: the residual over the scan
+        self.last_own_turn_scan = (turns, r)  # kept for diagnosis: the residual over the scan
         k = _clear_dip(turns, r)
         if k is None:
             return 0.0
