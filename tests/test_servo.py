@@ -464,6 +464,37 @@ def test_spiral_rescans_a_held_yaw_after_pushing_on_the_rim_and_goes_in_once_it_
     assert len(called_at) == 1 and 7.5 <= called_at[0] < 20.0  # after ~8 s of pushing
 
 
+@pytest.mark.parametrize("wiggle_rad", [0.0, np.radians(0.6)])
+def test_spiral_wiggles_the_yaw_of_a_peg_wedged_in_the_hole_by_a_tracked_yaw_error(wiggle_rad) -> None:
+    """The tracker reads the yaw 0.5 deg off (the learned tracker's held pear yaw): the peg goes
+    6 mm into the hole and wedges there, as it goes deeper only within 0.3 deg of the hole's yaw
+    (the pear's 0.25 mm hole admits 0.44). Lined up on the wrong yaw it stays wedged until the
+    spiral times out; wiggled once it has gone no deeper for a while, it passes and seats."""
+    world = FakeWorld()
+    _on_the_rim_read_yaw_off(world, np.radians(0.5))  # free past the rim (the peg starts at yaw 0)
+    world.T_world_hole[:3, :3] = so3_exp([0.0, 0.0, np.radians(0.5)])  # truly 0.5 deg off, read lined up
+    rim_free = world.T_world_peg
+    jam_z = world.T_world_hole[2, 3] + 0.019  # bottom 6 mm below the rim
+    passed = [False]
+
+    def wedged_unless_lined_up():
+        T = rim_free()
+        if not passed[0] and abs(_yaw_of(T) - np.radians(0.5)) > np.radians(0.3):
+            T[2, 3] = max(T[2, 3], jam_z)
+        passed[0] = passed[0] or T[2, 3] < jam_z - 1e-4  # past the wedge, lined up
+        return T
+
+    world.T_world_peg = wedged_unless_lined_up
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=60, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
+                              jam_wiggle_rad=wiggle_rad)
+    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    if wiggle_rad:
+        assert seated and depth < 0.001
+    else:
+        assert not seated and abs(depth - 0.019) < 0.0005
+
+
 @pytest.mark.parametrize("hover_yaw_rad", [np.inf, np.radians(0.5)])
 def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does_not_follow(hover_yaw_rad) -> None:
     """The peg reads (truly) 4 deg off the hole's yaw. Pressed on the rim it does not turn with the

@@ -350,7 +350,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
                                   if config.spiral_yaw_servo else None,
                                   rescan=lambda: _rescan_own_turn(tracker, peg.peg_name, clock),
-                                  rescan_every_s=config.spiral_rescan_every_s)
+                                  rescan_every_s=config.spiral_rescan_every_s,
+                                  jam_wiggle_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_jam_wiggle_rad)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

@@ -206,7 +206,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      yaw_search_in_m: float = 0.003, resume_when_straight: bool = False,
                      hover_when_tilted: bool = False, grip_command: NDArray | None = None,
                      max_grip_offset_rad: float = float("inf"), hover_yaw_rad: float = float("inf"),
-                     rescan: Callable[[], float] | None = None, rescan_every_s: float = 8.0) -> bool:
+                     rescan: Callable[[], float] | None = None, rescan_every_s: float = 8.0,
+                     jam_wiggle_rad: float = 0.0, jam_wiggle_after_s: float = 3.0,
+                     jam_wiggle_period_s: float = 3.0) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -247,6 +249,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     search's clock: the yaw is read again, the swing need not search it (traced, learned pear
     seed 4: the rim turned the held peg 4.9 deg in 20 s of spiral, unseen, until the search's
     swing tipped it out of the fingers).
+    jam_wiggle_rad: a peg in the hole that has gone no deeper (by half a millimetre) for
+    jam_wiggle_after_s has its yaw target wiggled by +-jam_wiggle_rad (a sine over
+    jam_wiggle_period_s) until it goes deeper again: a tracker's few tenths of a degree of yaw
+    error are as much as a tight outline's hole allows (the pear's 0.25 mm hole admits 0.44 deg),
+    and the yaw servo holds the peg at that error, wedged (traced, learned pear seed 10: 90 s at
+    6 mm deep, 0.4-0.7 deg off, read 0.2). Only with yaw_error.
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
@@ -262,6 +270,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     commanded_descent = 0.0
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
+    deepest, t_deeper = np.inf, t0  # the deepest reading since the peg entered, and when it was reached
     tilted_hover_s = 0.0
     yaw_hover_s = 0.0
     yaw_turned = 0.0
@@ -310,8 +319,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             raise GraspSlipped(f"peg tilted {np.degrees(tilt):.0f} deg in the hand for {slipped_s:.0f} s")
         if not entered and depth < ctx.hole_depth_m - entered_m:
             entered, best_depth, t_best = True, depth, now
+            deepest, t_deeper = depth, now
         if entered and depth < best_depth - 0.0005:
             best_depth, t_best = depth, now  # still going in
+        if entered and depth < deepest - 0.0005:
+            deepest, t_deeper = depth, now
         if entered and not backing_out and (tilt > backout_tilt_rad or now - t_best > stall_s):
             backing_out = True  # tilted into a wedge, or jammed: pull out to the rim and retry
             backout_t0, backout_depth0, backout_rise, backout_tilt0 = now, depth, 0.0, tilt
@@ -390,6 +402,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
             swing = yaw_swing(pushed_s)  # this action's swing (pushed_s has moved on since the hover read it)
+            jammed_s = now - t_deeper - jam_wiggle_after_s
+            if entered and jammed_s > 0.0:
+                swing += jam_wiggle_rad * np.sin(2 * np.pi * jammed_s / jam_wiggle_period_s)
             yaw_step = float(np.clip(-yaw_gain * (yaw_error(T_peg, T_hole) - swing), -max_yaw_step_rad, max_yaw_step_rad))
             # A peg that slips in the fingers does not follow the wrist: bound the total turn so
             # the servo cannot wind the wrist into its joint limit.

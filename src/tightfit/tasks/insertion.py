@@ -56,6 +56,10 @@ class InsertionConfig:
     # A tracker that holds a held peg's poorly seen yaw (the learned one: pear, hexagon) rescans
     # it after this long of pushing on the rim without going in (spiral_insertion's rescan).
     spiral_rescan_every_s: float = 8.0
+    # A peg in the hole that goes no deeper has its yaw target wiggled by this much (spiral_insertion's
+    # jam_wiggle; only outlines that fit at one yaw: 0.25 mm of clearance admits 0.28-0.44 deg of
+    # yaw error, the learned tracker's held pear yaw is 0.4 deg off on average)
+    spiral_jam_wiggle_rad: float = float(np.radians(0.6))
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
