@@ -4,8 +4,9 @@ from __future__ import annotations
 import datetime
 import json
 import pathlib
-import platform
 import subprocess
+
+from tightfit.provenance import machine
 
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 
@@ -20,7 +21,7 @@ def provenance() -> dict:
         commit, dirty = "unknown", False
     return {"commit": commit + ("-dirty" if dirty else ""),
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "machine": f"{platform.machine()} {platform.processor() or ''}".strip()}
+            "machine": machine()}
 
 
 def write_result(name: str, result: dict) -> pathlib.Path:

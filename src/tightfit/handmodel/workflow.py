@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import json
 import pathlib
-import platform
 import sys
 
 import numpy as np
 
 from tightfit.handmodel import datagen
 from tightfit.handmodel.policy import HandPolicy, TrainConfig, inference_ms, train
+from tightfit.provenance import machine
 
 
 def train_and_record(data_dir: pathlib.Path, out: pathlib.Path, epochs: int = 60, seed: int = 0,
@@ -31,7 +31,7 @@ def train_and_record(data_dir: pathlib.Path, out: pathlib.Path, epochs: int = 60
                  "config": data_cfg, "generation": generation},
         "training": meta,
         "inference_ms": inference_ms(HandPolicy.load(out)),
-        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "machine": machine(),
     }
     if evaluate:
         from tightfit.handmodel.evaluate import transfer
