@@ -427,6 +427,13 @@ def _on_the_rim_read_yaw_off(world: FakeWorld, bias_rad: float) -> list[float]:
     return bias
 
 
+def _yaw_spiral(world: FakeWorld, timeout_s: float, **kwargs) -> tuple[bool, float]:
+    """A spiral (no tendon pattern) with the yaw servo on a one-yaw outline: (seated, peg depth above the floor)."""
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=timeout_s, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1), **kwargs)
+    return seated, world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+
+
 @pytest.mark.parametrize("search_rad", [0.0, np.radians(8.0)])
 def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_rad) -> None:
     """The tracker reads the peg's yaw 5 deg off (a near-round outline in the fingers): the yaw
@@ -435,10 +442,7 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
     spiral times out."""
     world = FakeWorld()
     _on_the_rim_read_yaw_off(world, np.radians(5.0))
-    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=100, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
-                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
-                              yaw_search_rad=search_rad)
-    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    seated, depth = _yaw_spiral(world, 100, yaw_search_rad=search_rad)
     if search_rad:
         assert seated and depth < 0.001
     else:
@@ -457,10 +461,8 @@ def test_spiral_rescans_a_held_yaw_after_pushing_on_the_rim_and_goes_in_once_it_
         found, bias[0] = -bias[0], 0.0
         return found
 
-    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=100, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
-                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
-                              rescan=rescan, rescan_every_s=8.0)
-    assert seated and world.T_world_peg()[2, 3] - world.T_world_hole[2, 3] < 0.001
+    seated, depth = _yaw_spiral(world, 100, rescan=rescan, rescan_every_s=8.0)
+    assert seated and depth < 0.001
     assert len(called_at) == 1 and 7.5 <= called_at[0] < 20.0  # after ~8 s of pushing
 
 
@@ -485,10 +487,7 @@ def test_spiral_wiggles_the_yaw_of_a_peg_wedged_in_the_hole_by_a_tracked_yaw_err
         return T
 
     world.T_world_peg = wedged_unless_lined_up
-    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=60, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
-                              yaw_error=lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], 1),
-                              jam_wiggle_rad=wiggle_rad)
-    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    seated, depth = _yaw_spiral(world, 60, jam_wiggle_rad=wiggle_rad)
     if wiggle_rad:
         assert seated and depth < 0.001
     else:
