@@ -57,9 +57,8 @@ class InsertionConfig:
     # it after this long of pushing on the rim without going in (spiral_insertion's rescan).
     spiral_rescan_every_s: float = 8.0
     # A peg in the hole that goes no deeper has its yaw target wiggled by this much (spiral_insertion's
-    # jam_wiggle; only outlines that fit at one yaw: 0.25 mm of clearance admits 0.28-0.44 deg of
-    # yaw error, the learned tracker's held pear yaw is 0.4 deg off on average)
-    spiral_jam_wiggle_rad: float = float(np.radians(0.6))
+    # jam_wiggle; 0: off; see default_config for the pear)
+    spiral_jam_wiggle_rad: float = 0.0
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
@@ -113,8 +112,14 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
         # No yaw hover: the tracker holds the pear's yaw in the hand at the wrist's, so a yaw off
         # the target is only the servo lagging the search's swing, and hovering stalls the search
         # (oracle seed 3 and learned seed 1 failed with it, which insert without; oracle 7 65 -> 103 s).
+        # Wedged in the hole, its yaw is wiggled by 0.6 deg: its 0.25 mm hole admits 0.44 deg of yaw
+        # (the rectangle's 0.28, the triangle's 0.34, about the centroid), about what the learned
+        # tracker's held pear yaw is off (0.4 deg on average). Learned, 12 seeds, one machine: seeds
+        # 0-9 7/10 -> 10/10 (seed 10 had sat 6 mm in for 90 s, 0.4-0.7 deg off, read 0.2). Only here:
+        # the tracker sees the other outlines' yaw (0.07 deg), and with it for every outline learned
+        # triangle 4 and rectangle 7 timed out, which insert without (198.8 and 225.5 s).
         return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0), spiral_max_yaw_turn_rad=np.radians(10.0),
-                               spiral_hover_yaw_rad=float("inf"))
+                               spiral_hover_yaw_rad=float("inf"), spiral_jam_wiggle_rad=float(np.radians(0.6)))
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
