@@ -85,7 +85,13 @@ def main() -> None:
     jobs = [(p, p) for p in args.pegs.split(",") if p]
     if not args.no_unseen:
         jobs.append(("hexagon", hexagon_profile()))
-    for i, (label, peg) in enumerate(jobs):
+    # Each sequence's seed is fixed by its label, not by its place in this run's list, so that a
+    # partial run (--pegs pear, --no-unseen) replays the full run's sequences.
+    seed_index = {label: k for k, label in enumerate([*TRAINING_PEGS, "hexagon"])}
+    for label, peg in jobs:
+        if label not in seed_index:
+            raise SystemExit(f"unknown peg {label!r}: choose from {', '.join(TRAINING_PEGS)}")
+        i = seed_index[label]
         models = workcell_models(peg)
         if not args.no_in_hand:
             # The peg held over its hole and turned in the fingers (Alg. 2), once suddenly.

@@ -379,9 +379,9 @@ def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
         tr = LearnedTracker(SimpleNamespace(T_world_cam=np.eye(4)), None, [peg_m, hole_m], static=(hole_m.name,))
         held = peg_m.own_turn_observability < HOLD_WEAK_TURN_OUTLINE_BELOW
         assert tr._hold_weak_turn == {peg_m.name: HOLD_WEAK_TURN if held else 0.0, hole_m.name: 0.0}
-    # A circle's sides fix no turn, a near-round pear's little, a prism's well.
-    assert seen["small_circle"] < 0.01 < seen["pear"] < seen["hexagon"] < HOLD_WEAK_TURN_OUTLINE_BELOW
-    assert HOLD_WEAK_TURN_OUTLINE_BELOW < seen["rectangle"] < seen["triangle"]
+    # A circle's sides fix no turn, a near-round pear's little, a hexagon's and a prism's well.
+    assert seen["small_circle"] < 0.01 < seen["pear"] < HOLD_WEAK_TURN_OUTLINE_BELOW
+    assert HOLD_WEAK_TURN_OUTLINE_BELOW < seen["hexagon"] < seen["rectangle"] < seen["triangle"]
 
 
 def test_a_scan_answers_only_for_a_clear_dip():

@@ -51,8 +51,10 @@ HOLD_WEAK_TURN = 0.05
 # own_turn_observability: pear 0.11, hexagon 0.17, rectangle 0.29, triangle 0.40, circles ~0).
 # A rectangle held by its long faces shows little of them, and its view fell to 0.036-0.041 in the
 # hand: its yaw was held there while the rim turned it 10 deg in the fingers, unseen, and the
-# spiral timed out (traced, learned rectangle seed 6).
-HOLD_WEAK_TURN_OUTLINE_BELOW = 0.2
+# spiral timed out (traced, learned rectangle seed 6). The hexagon's sides fix it well enough
+# in the hand: held, its in-hand yaw was 0.64 deg off against ICP's 0.16; not held, 0.16 (tracker
+# benchmark, hexagon alone, one machine; ADD-S 99.928 -> 99.956, ICP 99.953). Only the pear is held.
+HOLD_WEAK_TURN_OUTLINE_BELOW = 0.14
 # Where the turn is held, a scan on request (rescan_own_turn, which the controller calls with the
 # hand still) looks for it: each candidate turn about the own axis, its other directions refined by
 # held-turn ICP, is scored by the mean depth residual (clipped at RESIDUAL_CLIP_M). Traced, learned
