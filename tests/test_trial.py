@@ -361,3 +361,24 @@ def test_a_trace_must_be_a_csv_file(tmp_path) -> None:
 
     with pytest.raises(ValueError, match=r"\.csv"):
         write_trace([{"t_s": 0.0}], tmp_path / "t.json")
+
+
+@pytest.mark.parametrize("task", ["large_circle", "triangle"])
+def test_the_spiral_gets_the_round_hover_budget_only_for_an_outline_that_fits_at_any_yaw(task, monkeypatch) -> None:
+    """A round peg pushes after spiral_max_hover_round_s of hovering on the rim; an outline with
+    corners hovers for spiral_max_hover_s (pushed sooner, a corner catches and turns it)."""
+    import tightfit.control.insert as insert_mod
+    from tightfit.tasks.insertion import default_config
+
+    budgets = []
+
+    def spiral_that_records(*args, **kwargs):
+        budgets.append(kwargs["max_hover_s"])
+        return False
+
+    monkeypatch.setattr(insert_mod, "spiral_insertion", spiral_that_records)
+    cfg = dataclasses.replace(default_config(task), spiral_max_hover_s=17.0, spiral_max_hover_round_s=7.0,
+                              recoveries=0)
+    r = run_trial(task, seed=0, tracker="oracle", config=cfg)
+    assert r.reason == "spiral_timeout", r.reason
+    assert budgets == [7.0 if task == "large_circle" else 17.0]

@@ -335,7 +335,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         timeout = min(config.spiral_timeout_s, deadline - DEADLINE_MARGIN_S - clock.now())
         seated = spiral_insertion(ctx, config.seated_tol_m, timeout, config.spiral_amplitude_rad,
                                   config.spiral_period_s, config.spiral_descend_m_s,
-                                  hover_xy_m=config.spiral_hover_xy_m, max_hover_s=config.spiral_max_hover_s,
+                                  hover_xy_m=config.spiral_hover_xy_m,
+                                  max_hover_s=config.spiral_max_hover_round_s if fits_any_yaw(symmetry)
+                                  else config.spiral_max_hover_s,
                                   backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
                                   centring_gain=config.spiral_centring_gain,
                                   upright_gain_per_s=config.spiral_upright_gain_per_s,

@@ -60,11 +60,15 @@ class InsertionConfig:
     # jam_wiggle; 0: off; see default_config for the pear)
     spiral_jam_wiggle_rad: float = 0.0
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
-    # Hovering in all before the spiral pushes regardless (noisy trackers). On the rim a learned
-    # small circle seldom reads both centred to 0.1 mm and upright to 1.5 deg, and its budget ran
-    # out hovering while the peg wandered on the top face (traced, seeds 0, 2, 7, 10); pushing
-    # sooner, 20 -> 10 s, learned small circle, 12 seeds, one machine: 12/12 both, median 66.8 -> 55.3 s.
-    spiral_max_hover_s: float = 10.0
+    spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
+    # ...for an outline that fits its hole at any yaw (circles). On the rim a learned small circle
+    # seldom reads both centred to 0.1 mm and upright to 1.5 deg, and its budget ran out hovering
+    # while the peg wandered over the top face (traced, seeds 0, 2, 7, 10). Learned, 12 seeds, one
+    # machine, 20 -> 10 s: small circle 12/12 both, median 66.7 -> 55.3 s; large circle 12/12 both,
+    # 49.4 -> 48.5 s. Not for the others: pushed sooner on the rim, a corner catches and turns them
+    # in the fingers (learned pear 4 and triangle 11 slipped, pear 9 timed out: 10/12 and 9/12
+    # against 11/12 and 10/12; oracle rectangle 1 timed out).
+    spiral_max_hover_round_s: float = 10.0
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
     # A back-out that began tilted stops once the peg reads upright inside the hole, and pushes on
     spiral_resume_when_straight: bool = True
