@@ -131,5 +131,9 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
-        return InsertionConfig(grasp_axis="narrow")
+        # Held by that face it pushes after 10 s of hovering on the rim, as a round peg does (the
+        # others' corners catch when pushed sooner): learned, one machine, seeds 0-11 11/12 both,
+        # median 63.7 -> 58.4 s (oracle 12/12 -> 11/12, seed 1 timed out); fresh seeds 12-23,
+        # 20 against 10 s: 7/11 (seed 23 not run) against 11/12.
+        return InsertionConfig(grasp_axis="narrow", spiral_max_hover_s=10.0)
     return InsertionConfig()
