@@ -83,14 +83,15 @@ def main() -> None:
     frames = {t: 0 for t in trackers}
     t_all = time.time()
     jobs = [(p, p) for p in args.pegs.split(",") if p]
+    unknown = [label for label, _ in jobs if label not in TRAINING_PEGS]
+    if unknown:
+        raise SystemExit(f"unknown peg(s) {', '.join(unknown)}: choose from {', '.join(TRAINING_PEGS)}")
     if not args.no_unseen:
         jobs.append(("hexagon", hexagon_profile()))
     # Each sequence's seed is fixed by its label, not by its place in this run's list, so that a
     # partial run (--pegs pear, --no-unseen) replays the full run's sequences.
     seed_index = {label: k for k, label in enumerate([*TRAINING_PEGS, "hexagon"])}
     for label, peg in jobs:
-        if label not in seed_index:
-            raise SystemExit(f"unknown peg {label!r}: choose from {', '.join(TRAINING_PEGS)}")
         i = seed_index[label]
         models = workcell_models(peg)
         if not args.no_in_hand:

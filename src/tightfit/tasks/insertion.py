@@ -65,9 +65,9 @@ class InsertionConfig:
     # seldom reads both centred to 0.1 mm and upright to 1.5 deg, and its budget ran out hovering
     # while the peg wandered over the top face (traced, seeds 0, 2, 7, 10). Learned, 12 seeds, one
     # machine, 20 -> 10 s: small circle 12/12 both, median 66.7 -> 55.3 s; large circle 12/12 both,
-    # 49.4 -> 48.5 s. Not for the others: pushed sooner on the rim, a corner catches and turns them
-    # in the fingers (learned pear 4 and triangle 11 slipped, pear 9 timed out: 10/12 and 9/12
-    # against 11/12 and 10/12; oracle rectangle 1 timed out).
+    # 49.4 -> 48.5 s. Not for outlines with corners: pushed sooner on the rim, a corner catches and
+    # turns them in the fingers (learned pear 4 and triangle 11 slipped, pear 9 timed out: 10/12 and
+    # 9/12 against 11/12 and 10/12), but for the rectangle, in default_config.
     spiral_max_hover_round_s: float = 10.0
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
     # A back-out that began tilted stops once the peg reads upright inside the hole, and pushes on
