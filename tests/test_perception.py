@@ -199,6 +199,31 @@ def test_out_of_view_object_is_lost(pear_models):
     assert tr.get_poses()["pear"].lost
 
 
+def test_evidence_that_stays_weak_means_lost_but_a_short_dip_does_not(pear_models):
+    """Frames judged good (above the bad-frame floor) but under weak_below: a run of
+    weak_lost_after_frames of them loses a moving object; a shorter run, or a static object, not."""
+    class Scripted(Tracker):
+        weak_below = 0.9
+        confidences: list = []
+
+        def _track(self, frame, prev):
+            return {n: (T, self.confidences.pop(0) if n == "pear" else 0.5, True) for n, T in prev.items()}
+
+    clock = FakeClock()
+    tr = Scripted(FakeCamera(clock, _empty_frames), clock, list(pear_models), static=("pear_hole",))
+    tr.initialize({"pear": make_T(np.eye(3), [0.0, 0.0, 0.6]), "pear_hole": make_T(np.eye(3), [0.1, 0.0, 0.7])})
+    n = tr.weak_lost_after_frames
+    tr.confidences[:] = [0.7] * (n - 1) + [0.95] + [0.7] * (n - 1)  # two runs one frame short
+    tr.static_every = 1
+    tr.spin((2 * n - 1) / 30)
+    assert tr.frames_processed == 2 * n - 1
+    assert not tr.get_poses()["pear"].lost
+    tr.confidences[:] = [0.7]
+    tr.spin(1 / 30)
+    poses = tr.get_poses()
+    assert poses["pear"].lost and not poses["pear_hole"].lost  # the hole read 0.5 all along
+
+
 def test_tracker_starts_each_frame_from_a_damped_constant_velocity_prediction(pear_models):
     speed = 0.06  # m/s along camera x: a fast lift, 2 mm a frame
 

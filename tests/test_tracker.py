@@ -290,6 +290,39 @@ def test_occluded_fraction_counts_only_surfaces_in_front():
 
 
 @needs_weights
+def test_a_pose_behind_the_real_peg_reads_weak_not_bad():
+    """The learned tracker's weak_below sits between the depth agreement of a peg tracked where it
+    is and that of a pose 10 mm further along the camera's ray and 5 mm beside it (a triangle was
+    seen 20-40 mm off, behind the real one, for 100 s over its hole, traced): the bad-frame floor
+    passes the wrong one, so only the weak-evidence rule can call it lost."""
+    from tightfit.perception.learned import MIN_AGREEMENT, LearnedTracker
+    from tightfit.perception.render import PriorRenderer, crop_observed
+    from tightfit.perception.se3 import inv, make_T
+    from tightfit.perception.tracker import depth_agreement
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="triangle", seed=1))
+    try:
+        peg, _ = workcell_models("triangle")
+        cam = wc.robot.camera
+        frame, K = cam.latest_frame(), cam.intrinsics
+        T_true = inv(np.asarray(cam.T_world_cam)) @ wc.ground_truth().T_world_peg()
+        ray = T_true[:3, 3] / np.linalg.norm(T_true[:3, 3])
+        beside = np.cross(ray, [0.0, 1.0, 0.0])
+        T_wrong = make_T(T_true[:3, :3], T_true[:3, 3] + 0.01 * ray + 0.005 * beside / np.linalg.norm(beside))
+        renderer = PriorRenderer([peg])
+        agree = {}
+        for label, T in (("true", T_true), ("behind", T_wrong)):
+            _, d, win = renderer.render(peg.name, T, K)
+            agree[label] = depth_agreement(d, crop_observed(frame.rgb, frame.depth_m, win)[1])[0]
+        assert agree["true"] > 0.95, agree
+        assert MIN_AGREEMENT < agree["behind"] < LearnedTracker.weak_below, agree
+    finally:
+        wc.close()
+
+
+@needs_weights
 @pytest.mark.parametrize("kind", ["learned", "icp"])
 def test_a_static_hole_is_refined_in_view_and_held_while_partly_hidden(kind):
     """With static_hold_hidden set, a static hole started 1.5 mm off is pulled in from what the
