@@ -201,7 +201,8 @@ def test_out_of_view_object_is_lost(pear_models):
 
 def test_evidence_that_stays_weak_means_lost_but_a_short_dip_does_not(pear_models):
     """Frames judged good (above the bad-frame floor) but under weak_below: a run of
-    weak_lost_after_frames of them loses a moving object; a shorter run, or a static object, not."""
+    weak_lost_after_frames of them loses a carried object; a shorter run, or an object on the
+    table (a static hole, a peg not yet in the hand), not."""
     class Scripted(Tracker):
         weak_below = 0.9
         confidences: list = []
@@ -213,10 +214,14 @@ def test_evidence_that_stays_weak_means_lost_but_a_short_dip_does_not(pear_model
     tr = Scripted(FakeCamera(clock, _empty_frames), clock, list(pear_models), static=("pear_hole",))
     tr.initialize({"pear": make_T(np.eye(3), [0.0, 0.0, 0.6]), "pear_hole": make_T(np.eye(3), [0.1, 0.0, 0.7])})
     n = tr.weak_lost_after_frames
-    tr.confidences[:] = [0.7] * (n - 1) + [0.95] + [0.7] * (n - 1)  # two runs one frame short
     tr.static_every = 1
+    tr.confidences[:] = [0.7] * (n + 1)
+    tr.spin((n + 1) / 30)
+    assert not tr.get_poses()["pear"].lost  # on the table
+    tr.carry("pear", lambda: np.eye(4))
+    tr.confidences[:] = [0.7] * (n - 1) + [0.95] + [0.7] * (n - 1)  # two runs one frame short
     tr.spin((2 * n - 1) / 30)
-    assert tr.frames_processed == 2 * n - 1
+    assert tr.frames_processed == 3 * n
     assert not tr.get_poses()["pear"].lost
     tr.confidences[:] = [0.7]
     tr.spin(1 / 30)

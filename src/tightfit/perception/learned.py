@@ -95,11 +95,11 @@ SMOOTH_WITHIN_RAD = float(np.radians(0.4))
 class LearnedTracker(Tracker):
     """Tracks several objects with one network for all (the rendered prior carries the object)."""
 
-    # choice: a tracked peg agrees at 0.96-1.0 (dips to 0.88 for a few frames while it turns in
-    # the fingers). Traced, learned triangle seed 1: a pose 20-40 mm off, behind the real peg as
-    # it hung over the hole's mouth, agreed at 0.64-0.75 for 100 s, and the spiral's upright
-    # servo tipped the peg over on it; under 0.9 for 10 frames in a row it is lost 0.3 s after
-    # it went wrong.
+    # choice: a peg tracked in the hand agrees at 0.96-1.0 (dips to 0.88 for a few frames while
+    # it turns in the fingers). Traced, learned triangle seed 1: a pose 20-40 mm off, behind the
+    # real peg as it hung over the hole's mouth, agreed at 0.64-0.75 for 100 s, and the spiral's
+    # upright servo tipped the peg over on it; under 0.9 for 10 frames in a row it is lost 0.3 s
+    # after it went wrong (see Tracker.weak_below).
     weak_below = 0.9
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],

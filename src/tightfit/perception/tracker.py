@@ -36,7 +36,7 @@ class _TrackState:
     confidence: float = 1.0
     lost: bool = False
     bad_frames: int = 0
-    weak_frames: int = 0  # consecutive frames judged good but with confidence under weak_below
+    weak_frames: int = 0  # consecutive carried frames judged good, confidence under weak_below
     time_s: float = -1.0
     velocity_m_s: NDArray[np.float64] | None = None  # camera frame, of the object's origin
     carrier: object = None  # callable -> world pose of what holds the object (see Tracker.carry)
@@ -186,11 +186,13 @@ class Tracker(ABC):
                     s.velocity_m_s = None
                 s.T_cam_obj = T_cam_obj
                 s.bad_frames = 0
-                # Lost too where the evidence stays weak, though never bad, for a while: a pose
-                # stuck behind or beside the real object still agrees with some of its pixels.
-                weak = self.weak_below is not None and confidence < self.weak_below
+                # A carried object is lost too where its evidence stays weak, though never bad,
+                # for a while: a pose stuck behind or beside the real one still agrees with some
+                # of its pixels. Only carried: closing fingers hide most of a peg on the table,
+                # and the grasp looks for it afresh on the table anyway.
+                weak = self.weak_below is not None and confidence < self.weak_below and s.carrier is not None
                 s.weak_frames = s.weak_frames + 1 if weak else 0
-                if s.weak_frames >= self.weak_lost_after_frames and name not in self.static:
+                if s.weak_frames >= self.weak_lost_after_frames:
                     s.lost = True
             else:
                 # Keep the last trusted pose (a carried one moves with its carrier); a few bad
@@ -211,8 +213,8 @@ class Tracker(ABC):
     # 44/60 against 43, large circle median 64.7 s against 50.5, 66.4 min of wall time; README).
     static_hold_hidden: float | None = None
     lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
-    # Off (None) in the base: a moving object whose confidence stays under weak_below for
-    # weak_lost_after_frames frames in a row is lost (see LearnedTracker for its setting).
+    # Off (None) in the base: a carried object (see carry) whose confidence stays under
+    # weak_below for weak_lost_after_frames frames in a row is lost (LearnedTracker sets it).
     weak_below: float | None = None
     weak_lost_after_frames = 10
     # choice: fraction of the last frame-to-frame translation carried into the next frame's
