@@ -102,6 +102,38 @@ def test_a_peg_lost_in_the_hand_is_set_down_detected_again_and_inserted() -> Non
     assert r.success, r.reason
 
 
+class _LosesThePegInTheLift(_LosesThePegOnce):
+    """Loses the peg as soon as the controller says the hand holds it (the lift, before the
+    peg's hang in the hand has been seen), until it is detected again."""
+
+    lost_from_s = float("inf")
+    truth = None
+
+    def carry(self, name, T_world_carrier=None):
+        super().carry(name, T_world_carrier)
+        if T_world_carrier is not None and not self.redetected and self.lost_from_s == float("inf"):
+            self.lost_from_s = self.clock.now()
+
+    def reinitialize(self, names=None, estimator=None):
+        if self.clock.now() > self.lost_from_s and self.truth is None:
+            self.truth = self._gt.T_world_peg()  # where the set-down left it
+        return super().reinitialize(names, estimator)
+
+
+def test_a_peg_lost_in_the_lift_is_set_down_standing_not_dropped() -> None:
+    """Before its hang is seen, the set-down takes the grasp's nominal hang: the peg stands on
+    the table when the hand opens (opened where it was, a triangle fell 5 cm onto its side)."""
+    made = []
+    r = run_trial("large_circle", seed=0, tracker="oracle",
+                  tracker_factory=lambda wc: made.append(_LosesThePegInTheLift(wc)) or made[0])
+    tr = made[0]
+    assert np.isfinite(tr.lost_from_s) and tr.redetected >= 1
+    names = [name for name, _ in r.phases]
+    assert names[names.index("recover") - 1] == "grasp"  # lost before the hang was measured
+    assert tr.truth[2, 2] > np.cos(np.radians(10.0))  # standing after the set-down
+    assert r.success, r.reason
+
+
 class _SeesThePegFallenOver(_LosesThePegOnce):
     """Loses the peg in the hand; once detected again, reports it lying on its side."""
 

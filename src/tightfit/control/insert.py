@@ -267,7 +267,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # collision").
         T_flange_peg = hang_seen()
         if not _plausible_hang(T_flange_peg, peg.height_m):
-            T_flange_peg = _translate(0.0, 0.0, NOMINAL_HANG_M + peg.height_m) @ np.diag([1.0, -1.0, -1.0, 1.0])
+            T_flange_peg = _nominal_hang(peg.height_m)
         T_flange_peg_held = T_flange_peg
         plan_around_held_peg(T_flange_peg)
         _rescan_own_turn(tracker, peg.peg_name, clock)  # the closing fingers may have turned it
@@ -477,10 +477,14 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         TrackerLost) if it is not found."""
         log.phase("recover", clock.now())
         held = getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name)
+        T_fp, let_go = T_flange_peg_held, "unseen in the hand"
+        if T_fp is None and held:
+            # Lost in the lift, before its hang was seen: set it down as a grasp holds it. Opened
+            # where it was, the hand dropped a triangle 5 cm onto its side (traced, learned seed 4).
+            T_fp = _nominal_hang(peg.height_m)
         if held and isinstance(err, (PegDropped, TrackerLost)):
             tracker.carry(peg.peg_name, None)  # not in the hand (or not seen there): free
             held = False
-        T_fp, let_go = T_flange_peg_held, "unseen in the hand"
         if not isinstance(err, TrackerLost):
             try:  # still seen in the hand: set it down as it hangs now (it may have turned)
                 T_fp = hang_seen()
@@ -563,6 +567,11 @@ def _plan_above_hole(cart: CartesianArm, goal: NDArray[np.float64], T_hole: NDAr
 
 
 NOMINAL_HANG_M = 0.12  # flange to the top of a peg held as grasped (the fixed fallback)
+
+
+def _nominal_hang(height_m: float) -> NDArray[np.float64]:
+    """The flange-frame pose of a peg hanging upright as grasped (the fixed fallback)."""
+    return _translate(0.0, 0.0, NOMINAL_HANG_M + height_m) @ np.diag([1.0, -1.0, -1.0, 1.0])
 
 
 def _plausible_hang(T_flange_peg: NDArray[np.float64], height_m: float) -> bool:
