@@ -97,9 +97,11 @@ class LearnedTracker(Tracker):
 
     # choice: a peg tracked in the hand agrees at 0.96-1.0 (dips to 0.88 for a few frames while
     # it turns in the fingers). Traced, learned triangle seed 1: a pose 20-40 mm off, behind the
-    # real peg as it hung over the hole's mouth, agreed at 0.64-0.75 for 100 s, and the spiral's
-    # upright servo tipped the peg over on it; under 0.9 for 10 frames in a row it is lost 0.3 s
-    # after it went wrong (see Tracker.weak_below).
+    # real peg as it hung over the hole's mouth, agreed at 0.64-0.89 for 100 s, and the spiral's
+    # upright servo tipped the peg over on it. Under 0.9 for 20 frames in a row (Tracker.
+    # weak_lost_after_frames) it is lost 0.7 s after it went wrong. Not 10: a triangle going in,
+    # 11 mm deep, read 5 mm off along its axis at 0.83-0.89 for 10 frames, and was pulled out
+    # (learned seed 5; it inserts when left alone).
     weak_below = 0.9
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],

@@ -216,7 +216,7 @@ class Tracker(ABC):
     # Off (None) in the base: a carried object (see carry) whose confidence stays under
     # weak_below for weak_lost_after_frames frames in a row is lost (LearnedTracker sets it).
     weak_below: float | None = None
-    weak_lost_after_frames = 10
+    weak_lost_after_frames = 20  # choice: 0.67 s (see LearnedTracker.weak_below)
     # choice: fraction of the last frame-to-frame translation carried into the next frame's
     # starting pose (a damped constant-velocity prior): a carried peg moves up to ~2 mm a frame
     # and a tracker that starts each frame where the object was lags behind a fast lift.
