@@ -111,7 +111,7 @@ class _LosesThePegInTheLift(_LosesThePegOnce):
 
     def carry(self, name, T_world_carrier=None):
         super().carry(name, T_world_carrier)
-        if T_world_carrier is not None and not self.redetected and self.lost_from_s == float("inf"):
+        if T_world_carrier is not None and self.lost_from_s == float("inf"):  # the first carry only
             self.lost_from_s = self.clock.now()
 
     def reinitialize(self, names=None, estimator=None):
