@@ -420,7 +420,8 @@ def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
 def test_a_scan_answers_only_for_a_clear_dip():
     """_clear_dip: a sharp dip is taken even beside a far basin at the scan's end (the pear over
     the hole, traced); a broad valley, a dip no deeper than the held turn, an equal dip nearer the
-    held turn, or a dip in a jagged stretch of the curve get no answer."""
+    held turn, or a dip in a jagged stretch of the curve get no answer; a jagged stretch's values
+    as good as a smooth valley are no rival to it."""
     from tightfit.perception.learned import _clear_dip
 
     turns = np.radians(np.arange(-20.0, 20.5, 1.0))
@@ -447,6 +448,12 @@ def test_a_scan_answers_only_for_a_clear_dip():
                                    1062, 1021, 927, 942, 1020, 967, 934, 911, 901, 909, 920, 943, 982, 1025, 1084,
                                    1144, 1209, 1285, 1357, 1426, 1510, 1583, 1663, 1752, 1829, 1903], dtype=float)
     assert _clear_dip(turns, half_jagged) is None
+    # Traced, learned pear seed 11 on the rim, 13.4 deg off: a smooth valley at +13 beside a jagged
+    # half whose values come within 30 um of it; those are no rival dip nearer the held turn.
+    beside_jagged = 1e-6 * np.array([1108, 901, 1128, 1128, 1093, 932, 905, 940, 912, 960, 916, 890, 886, 919, 908,
+                                     901, 917, 926, 949, 1590, 1524, 1459, 1406, 1311, 1260, 1211, 1164, 1107, 1048,
+                                     1009, 955, 912, 895, 885, 889, 908, 942, 986, 1046, 1104, 1164], dtype=float)
+    assert np.degrees(turns[_clear_dip(turns, beside_jagged)]) == pytest.approx(13.0)
 
 
 def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():

@@ -301,11 +301,14 @@ def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     """The index of a scan's best turn where it is a clear dip, else None: the run of candidates
     around the best that stay within SCAN_NEAR_M of it spans at most SCAN_SHARP_RAD and touches
     neither end of the scan, the best beats the held turn (the middle) by SCAN_GAIN_M and stands
-    out of the curve's roughness (SCAN_ROUGH_FACTOR), and no other candidate as good lies nearer
-    the held turn (the hand turns a peg a few degrees, so the nearer of two dips is the likelier;
-    the farther alone is no reason to doubt the nearer: traced, learned pear seed 1 over the hole,
-    5.0 deg off, a sharp dip at 5 and a second basin at the scan's end from a candidate whose ICP
-    slid elsewhere)."""
+    out of the curve's roughness (SCAN_ROUGH_FACTOR), and no other candidate as good, and standing
+    out of its own roughness too, lies nearer the held turn (the hand turns a peg a few degrees, so
+    the nearer of two dips is the likelier; the farther alone is no reason to doubt the nearer:
+    traced, learned pear seed 1 over the hole, 5.0 deg off, a sharp dip at 5 and a second basin at
+    the scan's end from a candidate whose ICP slid elsewhere). A value of a jagged stretch is no
+    rival: traced, learned pear seed 11 on the rim, 13.4 deg off, a smooth valley at +13 beside a
+    jagged half from -20 to -1 whose values came within 30 um of it; taken, it said 13 and 9 deg
+    where the truth was 13.4 and 8.7 (it had said nothing, and the spiral timed out twice)."""
     r = np.asarray(residuals, dtype=float)
     k, k0 = int(np.argmin(r)), len(r) // 2
     if k == k0 or not np.isfinite(r[k]) or r[k0] - r[k] < SCAN_GAIN_M:
@@ -320,13 +323,17 @@ def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
         return None
     elsewhere = np.flatnonzero(near)
     elsewhere = elsewhere[(elsewhere < lo) | (elsewhere > hi)]
-    if np.any(np.abs(turns[elsewhere]) < abs(turns[k])):
+    if any(abs(turns[j]) < abs(turns[k]) and _stands_out(r, int(j)) for j in elsewhere):
         return None
+    return k if _stands_out(r, k) else None
+
+
+def _stands_out(r: NDArray, k: int) -> bool:
+    """Whether candidate k of a scan is a dip out of its own neighbourhood's roughness (see
+    SCAN_ROUGH_FACTOR), not one more value of a curve whose ICP jumps between basins."""
     rough = float(np.median(np.abs(np.diff(r[max(k - SCAN_ROUGH_WINDOW, 0):k + SCAN_ROUGH_WINDOW + 1], 2))))
     sides = [r[max(k - 4, 0):max(k - 1, 0)], r[k + 2:k + 5]]
-    if any(len(x) == 0 for x in sides) or min(float(x.mean()) for x in sides) - r[k] < SCAN_ROUGH_FACTOR * rough:
-        return None
-    return k
+    return all(len(x) > 0 for x in sides) and min(float(x.mean()) for x in sides) - r[k] >= SCAN_ROUGH_FACTOR * rough
 
 
 def _turned(T: NDArray, m: ObjectModel, angle_rad: float) -> NDArray:
