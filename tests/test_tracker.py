@@ -454,6 +454,9 @@ def test_a_scan_answers_only_for_a_clear_dip():
                                      901, 917, 926, 949, 1590, 1524, 1459, 1406, 1311, 1260, 1211, 1164, 1107, 1048,
                                      1009, 955, 912, 895, 885, 889, 908, 942, 986, 1046, 1104, 1164], dtype=float)
     assert np.degrees(turns[_clear_dip(turns, beside_jagged)]) == pytest.approx(13.0)
+    unjudged = dip.copy()
+    unjudged[i[-3]] = np.inf  # a candidate beside the dip too little seen to score
+    assert _clear_dip(turns, unjudged) is None
 
 
 def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():

@@ -330,8 +330,12 @@ def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
 
 def _stands_out(r: NDArray, k: int) -> bool:
     """Whether candidate k of a scan is a dip out of its own neighbourhood's roughness (see
-    SCAN_ROUGH_FACTOR), not one more value of a curve whose ICP jumps between basins."""
-    rough = float(np.median(np.abs(np.diff(r[max(k - SCAN_ROUGH_WINDOW, 0):k + SCAN_ROUGH_WINDOW + 1], 2))))
+    SCAN_ROUGH_FACTOR), not one more value of a curve whose ICP jumps between basins. A
+    neighbourhood with a candidate that could not be judged (inf: too little of it seen) is not."""
+    window = r[max(k - SCAN_ROUGH_WINDOW, 0):k + SCAN_ROUGH_WINDOW + 1]
+    if not np.all(np.isfinite(window)):
+        return False
+    rough = float(np.median(np.abs(np.diff(window, 2))))
     sides = [r[max(k - 4, 0):max(k - 1, 0)], r[k + 2:k + 5]]
     return all(len(x) > 0 for x in sides) and min(float(x.mean()) for x in sides) - r[k] >= SCAN_ROUGH_FACTOR * rough
 
