@@ -278,7 +278,7 @@ def test_a_carried_object_starts_each_frame_moved_with_its_carrier(pear_models):
         tr.carry("peg", flange)
 
 
-def test_a_static_object_is_only_nudged_by_each_frame(pear_models):
+def test_a_static_object_is_the_running_mean_of_its_estimates(pear_models):
     class Jumpy(Tracker):
         def _track(self, frame, prev):
             return {"pear_hole": (make_T(np.eye(3), [0.01, 0.0, 0.7]), 1.0, True)}  # 1 cm off, steadily
@@ -287,11 +287,31 @@ def test_a_static_object_is_only_nudged_by_each_frame(pear_models):
     tr = Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",))
     tr.initialize({"pear_hole": make_T(np.eye(3), [0.0, 0.0, 0.7])})
     tr.spin(1 / 30)
-    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01 * tr.static_gain)
-    tr.spin(6.0)  # a lasting change is followed within seconds
-    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01, abs=1e-4)
+    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.005)  # mean of 0 and 1 cm
+    tr.spin(6.0)  # a change seen from the start is followed within seconds (36 refinements)
+    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01 * 37 / 38, abs=1e-6)
     with pytest.raises(PerceptionError, match="static objects"):
         Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("peg",))
+
+
+def test_a_static_object_averages_out_noisy_refinements(pear_models):
+    rng = np.random.default_rng(0)
+
+    class Noisy(Tracker):
+        def _track(self, frame, prev):
+            x = rng.normal(0.0, 0.0005)  # each refinement 0.5 mm off along x, at random
+            return {"pear_hole": (make_T(np.eye(3), [x, 0.0, 0.7]), 1.0, True)}
+
+    clock = FakeClock()
+    tr = Noisy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",))
+    tr.initialize({"pear_hole": make_T(np.eye(3), [0.0, 0.0, 0.7])})
+    xs = []
+    for _ in range(600):  # 20 s
+        tr.spin(1 / 30)
+        xs.append(tr.get_poses()["pear_hole"].T_world_obj[0, 3])
+    xs = np.abs(xs)
+    # Averaging only the last ~7 refinements would leave ~0.14 mm of the noise (0.11 mm mean).
+    assert np.mean(xs[150:]) < 0.06e-3
 
 
 def test_noise_wrapper_bounds_and_determinism(pear_models):

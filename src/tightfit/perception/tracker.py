@@ -37,6 +37,7 @@ class _TrackState:
     lost: bool = False
     bad_frames: int = 0
     weak_frames: int = 0  # consecutive carried frames judged good, confidence under weak_below
+    static_samples: int = 1  # a static object's estimates averaged so far: its initial one, then refinements
     time_s: float = -1.0
     velocity_m_s: NDArray[np.float64] | None = None  # camera frame, of the object's origin
     carrier: object = None  # callable -> world pose of what holds the object (see Tracker.carry)
@@ -49,7 +50,7 @@ class Tracker(ABC):
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
                  static: tuple[str, ...] = ()) -> None:
         """static: objects known to stay where they are (a hole fixed to the table): refined every
-        static_every-th frame, each estimate only nudging their pose (static_gain), so a peg
+        static_every-th frame, their pose the running mean of the estimates (static_gain), so a peg
         working in the hole beside them, or a hand over them, cannot drag them along. A static
         object is never reported lost: where its evidence is bad it is hidden, and it keeps its pose."""
         if not models:
@@ -178,7 +179,11 @@ class Tracker(ABC):
             s.time_s = frame.time_s
             s.confidence = confidence
             if ok and name in self.static:
-                T_cam_obj = _blend(s.T_cam_obj, T_cam_obj, self.static_gain)
+                # The mean of its initial estimate and every refinement so far, then of about
+                # the last 1/static_gain of them: a static object's pose does not change, so
+                # averaging is all that beats the noise of a direction its view hardly fixes.
+                s.static_samples += 1
+                T_cam_obj = _blend(s.T_cam_obj, T_cam_obj, max(self.static_gain, 1.0 / s.static_samples))
             if ok:
                 if 0.0 < dt < 0.2:  # consecutive good frames: update the motion estimate
                     s.velocity_m_s = (T_cam_obj[:3, 3] - s.T_cam_obj[:3, 3]) / dt
@@ -205,7 +210,11 @@ class Tracker(ABC):
                 if s.bad_frames >= self.lost_after_frames and name not in self.static:
                     s.lost = True
 
-    static_gain = 0.15  # choice: a static object's pose averages its last ~7 refinements (1.2 s)
+    # choice: a static object's pose is the mean of its estimates, then of about the last 100
+    # refinements (17 s at static_every). A rectangle's hole seen along its long side wanders
+    # +-0.6 mm along it from one refinement to the next (traced, tracker benchmark sequence):
+    # averaging the last ~7 (0.15) left it 0.18 mm off on the mean, the running mean 0.06.
+    static_gain = 0.01
     static_every = 5  # choice: refine static objects at 6 Hz
     # Off (None) by default: a static object with more than this fraction of its pixels behind an
     # occluder keeps its pose. At 0.05 it holds a hole's own pose better (tracker benchmark, holes
