@@ -31,6 +31,7 @@ from tightfit.perception.icp import ICPTracker  # noqa: E402
 from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS, SMOOTH_GAIN, LearnedTracker  # noqa: E402
 from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcell_models  # noqa: E402
 
+STATIC_WINDOW = 100  # the static_window option's columns: the hole's running mean, then of the last ~100
 SEED_BASE = 9000  # held-out seeds: object placement and camera noise never used in training
 
 
@@ -60,9 +61,11 @@ def main() -> None:
                          "when any option leaves part of it out, so that a quick check never overwrites it)")
     args = ap.parse_args()
     trackers = {"learned": LearnedTracker, "learned_unsmoothed": LearnedTracker, "learned_smoothed": LearnedTracker,
-                "learned_network_only": LearnedTracker, "icp": ICPTracker}
+                "learned_network_only": LearnedTracker, "icp": ICPTracker,
+                "learned_static_mean": LearnedTracker, "icp_static_mean": ICPTracker}
     kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
-              "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {}}
+              "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {},
+              "learned_static_mean": {"static_window": STATIC_WINDOW}, "icp_static_mean": {"static_window": STATIC_WINDOW}}
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
         kwargs.update(learned_depth={"rotation_weights": args.depth_weights},
@@ -155,7 +158,11 @@ def main() -> None:
                      "learned_depth": "as learned, with a rotation step of the depth-only network (--depth-weights, "
                                       "re-rendered at the pose after the translation step) before the polish",
                      "learned_depth_network_only": f"the depth-only network alone, {args.iterations} refinement steps",
-                     "icp": "depth-only point-to-plane ICP baseline (point-to-point fallback when it diverges)"},
+                     "icp": "depth-only point-to-plane ICP baseline (point-to-point fallback when it diverges)",
+                     "learned_static_mean": f"as learned, with static_window={STATIC_WINDOW}: the static hole's pose is "
+                                            "the running mean of its estimates, then of about the last "
+                                            f"{STATIC_WINDOW} refinements (an option, off by default)",
+                     "icp_static_mean": f"as icp, with static_window={STATIC_WINDOW}"},
         "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); the scripted hand is not "
                   "an arm, so the carried peg gets no carrier prior (the trials give it the hand's motion); "
                   "poorly constrained ICP directions stay at the prediction; each object's ICP leaves out "

@@ -278,7 +278,7 @@ def test_a_carried_object_starts_each_frame_moved_with_its_carrier(pear_models):
         tr.carry("peg", flange)
 
 
-def test_a_static_object_is_the_running_mean_of_its_estimates(pear_models):
+def test_a_static_object_is_only_nudged_by_each_frame(pear_models):
     class Jumpy(Tracker):
         def _track(self, frame, prev):
             return {"pear_hole": (make_T(np.eye(3), [0.01, 0.0, 0.7]), 1.0, True)}  # 1 cm off, steadily
@@ -287,31 +287,57 @@ def test_a_static_object_is_the_running_mean_of_its_estimates(pear_models):
     tr = Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",))
     tr.initialize({"pear_hole": make_T(np.eye(3), [0.0, 0.0, 0.7])})
     tr.spin(1 / 30)
-    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.005)  # mean of 0 and 1 cm
-    tr.spin(6.0)  # a change seen from the start is followed within seconds (36 refinements)
-    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01 * 37 / 38, abs=1e-6)
+    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01 * tr.static_gain)
+    tr.spin(6.0)  # a lasting change is followed within seconds
+    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01, abs=1e-4)
     with pytest.raises(PerceptionError, match="static objects"):
         Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("peg",))
 
 
-def test_a_static_object_averages_out_noisy_refinements(pear_models):
+def test_a_static_object_can_be_the_running_mean_of_its_refinements(pear_models):
+    class Jumpy(Tracker):
+        def _track(self, frame, prev):
+            return {"pear_hole": (make_T(np.eye(3), [0.01, 0.0, 0.7]), 1.0, True)}  # 1 cm off, steadily
+
+    clock = FakeClock()
+    tr = Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",), static_window=100)
+    tr.initialize({"pear_hole": make_T(np.eye(3), [0.0, 0.0, 0.7])})
+    tr.spin(1 / 30)  # the first refinement replaces the initial estimate
+    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.01)
+
+    class Alternating(Tracker):  # 1 cm off on every other refinement
+        def _track(self, frame, prev):
+            x = 0.01 * (self.frames_processed // self.static_every % 2)
+            return {"pear_hole": (make_T(np.eye(3), [x, 0.0, 0.7]), 1.0, True)}
+
+    tr = Alternating(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",), static_window=100)
+    tr.initialize({"pear_hole": make_T(np.eye(3), [0.0, 0.0, 0.7])})
+    tr.spin(10.0)  # 60 refinements: their mean, 0.5 cm (averaging the last ~7, it swings 0.4-0.6)
+    assert tr.get_poses()["pear_hole"].T_world_obj[0, 3] == pytest.approx(0.005, abs=0.0002)
+    with pytest.raises(ValueError, match="static_window"):
+        Jumpy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",), static_window=0)
+
+
+@pytest.mark.parametrize("window", [None, 100])
+def test_a_static_objects_running_mean_averages_out_noisy_refinements(pear_models, window):
     rng = np.random.default_rng(0)
 
     class Noisy(Tracker):
         def _track(self, frame, prev):
-            x = rng.normal(0.0, 0.0005)  # each refinement 0.5 mm off along x, at random
-            return {"pear_hole": (make_T(np.eye(3), [x, 0.0, 0.7]), 1.0, True)}
+            return {"pear_hole": (make_T(np.eye(3), [rng.normal(0.0, 0.0005), 0.0, 0.7]), 1.0, True)}  # 0.5 mm
 
     clock = FakeClock()
-    tr = Noisy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",))
+    tr = Noisy(FakeCamera(clock, _empty_frames), clock, [pear_models[1]], static=("pear_hole",), static_window=window)
     tr.initialize({"pear_hole": make_T(np.eye(3), [0.0, 0.0, 0.7])})
     xs = []
     for _ in range(600):  # 20 s
         tr.spin(1 / 30)
-        xs.append(tr.get_poses()["pear_hole"].T_world_obj[0, 3])
-    xs = np.abs(xs)
-    # Averaging only the last ~7 refinements would leave ~0.14 mm of the noise (0.11 mm mean).
-    assert np.mean(xs[150:]) < 0.06e-3
+        xs.append(abs(tr.get_poses()["pear_hole"].T_world_obj[0, 3]))
+    # The default averages the last ~7 refinements: ~0.14 mm of the noise is left (0.11 mm mean).
+    if window is None:
+        assert np.mean(xs[150:]) > 0.08e-3
+    else:
+        assert np.mean(xs[150:]) < 0.06e-3
 
 
 def test_noise_wrapper_bounds_and_determinism(pear_models):

@@ -26,8 +26,8 @@ class ICPTracker(Tracker):
     """Frame-to-model point-to-plane ICP on depth alone."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel], render_px: int = 96,
-                 stride: int = 2, static: tuple[str, ...] = ()) -> None:
-        super().__init__(camera, clock, models, static)
+                 stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = None) -> None:
+        super().__init__(camera, clock, models, static, static_window)
         self.renderer = PriorRenderer(models, crop_px=render_px)
         self.stride = stride
 

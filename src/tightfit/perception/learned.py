@@ -108,7 +108,7 @@ class LearnedTracker(Tracker):
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
-                 smooth_gain: float | None = None) -> None:
+                 smooth_gain: float | None = None, static_window: int | None = None) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -124,7 +124,7 @@ class LearnedTracker(Tracker):
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation
         if rotation_weights is not None and not pathlib.Path(rotation_weights).exists():
             raise PerceptionError(f"no rotation network weights at {rotation_weights}: see weights/tracker_depth")
-        super().__init__(camera, clock, models, static)
+        super().__init__(camera, clock, models, static, static_window)
         from tightfit.perception.train import load_network
 
         path = pathlib.Path(weights) if weights is not None else DEFAULT_WEIGHTS

@@ -37,7 +37,7 @@ class _TrackState:
     lost: bool = False
     bad_frames: int = 0
     weak_frames: int = 0  # consecutive carried frames judged good, confidence under weak_below
-    static_samples: int = 1  # a static object's estimates averaged so far: its initial one, then refinements
+    static_samples: int = 0  # a static object's refinements averaged so far (see Tracker.static_window)
     time_s: float = -1.0
     velocity_m_s: NDArray[np.float64] | None = None  # camera frame, of the object's origin
     carrier: object = None  # callable -> world pose of what holds the object (see Tracker.carry)
@@ -48,17 +48,23 @@ class Tracker(ABC):
     """Base class: frame scheduling, world/camera frames, lost state and re-initialisation."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
-                 static: tuple[str, ...] = ()) -> None:
+                 static: tuple[str, ...] = (), static_window: int | None = None) -> None:
         """static: objects known to stay where they are (a hole fixed to the table): refined every
-        static_every-th frame, their pose the running mean of the estimates (static_gain), so a peg
+        static_every-th frame, each estimate only nudging their pose (static_gain), so a peg
         working in the hole beside them, or a hand over them, cannot drag them along. A static
-        object is never reported lost: where its evidence is bad it is hidden, and it keeps its pose."""
+        object is never reported lost: where its evidence is bad it is hidden, and it keeps its pose.
+        static_window (an option, off by default): a static object's pose is instead the running
+        mean of its refinements, then of about the last static_window. The initial estimate is not
+        one of them: another estimator, with a bias of its own (the rectangle's hole 0.8 mm off)."""
         if not models:
             raise PerceptionError("a tracker needs at least one object model")
         unknown = set(static) - {m.name for m in models}
         if unknown:
             raise PerceptionError(f"static objects {sorted(unknown)} are not among the tracked models")
         self.static = frozenset(static)
+        if static_window is not None and static_window < 1:
+            raise ValueError(f"static_window must be None or at least 1 refinement, got {static_window}")
+        self.static_window = static_window
         self.camera = camera
         self.clock = clock
         self.models = {m.name: m for m in models}
@@ -179,11 +185,11 @@ class Tracker(ABC):
             s.time_s = frame.time_s
             s.confidence = confidence
             if ok and name in self.static:
-                # The mean of its initial estimate and every refinement so far, then of about
-                # the last 1/static_gain of them: a static object's pose does not change, so
-                # averaging is all that beats the noise of a direction its view hardly fixes.
-                s.static_samples += 1
-                T_cam_obj = _blend(s.T_cam_obj, T_cam_obj, max(self.static_gain, 1.0 / s.static_samples))
+                gain = self.static_gain
+                if self.static_window is not None:
+                    s.static_samples += 1
+                    gain = max(1.0 / self.static_window, 1.0 / s.static_samples)
+                T_cam_obj = _blend(s.T_cam_obj, T_cam_obj, gain)
             if ok:
                 if 0.0 < dt < 0.2:  # consecutive good frames: update the motion estimate
                     s.velocity_m_s = (T_cam_obj[:3, 3] - s.T_cam_obj[:3, 3]) / dt
@@ -210,11 +216,11 @@ class Tracker(ABC):
                 if s.bad_frames >= self.lost_after_frames and name not in self.static:
                     s.lost = True
 
-    # choice: a static object's pose is the mean of its estimates, then of about the last 100
-    # refinements (17 s at static_every). A rectangle's hole seen along its long side wanders
-    # +-0.6 mm along it from one refinement to the next (traced, tracker benchmark sequence):
-    # averaging the last ~7 (0.15) left it 0.18 mm off on the mean, the running mean 0.06.
-    static_gain = 0.01
+    static_gain = 0.15  # choice: a static object's pose averages its last ~7 refinements (1.2 s)
+    # static_window=100 (the running mean, then of the last ~100 refinements, 17 s): a rectangle's
+    # hole seen along its long side wanders +-0.6 mm along it from one refinement to the next, and
+    # averaging the last ~7 left it 0.18 mm off on the mean, the window 0.06 (tracker benchmark
+    # sequence). Off by default: in the insertion benchmark it cost trials (README, Pose tracker).
     static_every = 5  # choice: refine static objects at 6 Hz
     # Off (None) by default: a static object with more than this fraction of its pixels behind an
     # occluder keeps its pose. At 0.05 it holds a hole's own pose better (tracker benchmark, holes
