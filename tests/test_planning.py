@@ -96,3 +96,25 @@ def test_move_above_the_hole_turns_about_its_axis_by_a_symmetry_when_the_wrist_c
     assert np.linalg.norm(T[:2, 3] - T_hole[:2, 3]) == pytest.approx(0.02)
     d = (T[:2, 3] - T_hole[:2, 3]) / 0.02
     assert d @ np.asarray(x_dir)[:2] == pytest.approx(1.0)  # the edge offset turned with the wrist
+
+
+def test_link_spheres_cover_each_link_end_to_end_at_most_a_radius_apart():
+    from tightfit.control.planning import LINK_SPHERE_RADIUS_M, _link_spheres
+
+    kin = KIN
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        frames = kin.frames(rng.uniform(kin.lower, kin.upper))
+        centres, radii = _link_spheres(frames)
+        assert np.all(radii == LINK_SPHERE_RADIUS_M)
+        origins = [f[:3, 3] for f in frames]
+        k = 0
+        for a, b in zip(origins[2:-1], origins[3:]):  # upper arm, forearm, wrist
+            n = max(1, int(np.ceil(np.linalg.norm(b - a) / LINK_SPHERE_RADIUS_M)))
+            link = centres[k:k + n + 1]
+            k += n + 1
+            assert np.allclose(link[0], a) and np.allclose(link[-1], b)
+            steps = np.linalg.norm(np.diff(link, axis=0), axis=1)
+            assert np.all(steps <= LINK_SPHERE_RADIUS_M + 1e-12)
+            assert np.allclose(np.cross(link - a, b - a), 0.0, atol=1e-12)  # on the segment
+        assert k == len(centres)

@@ -60,15 +60,24 @@ class PlanningScene:
     ignore_table_below_flange_m: float = 0.0  # allow the tool near the table (grasping)
 
 
-def _link_spheres(frames: list[NDArray[np.float64]]) -> list[tuple[NDArray, float]]:
-    pts = []
-    origins = [f[:3, 3] for f in frames]
-    for a, b in zip(origins[2:-1], origins[3:]):  # upper arm, forearm, wrist
-        L = np.linalg.norm(b - a)
-        n = max(1, int(np.ceil(L / LINK_SPHERE_RADIUS_M)))
-        for t in np.linspace(0.0, 1.0, n + 1):
-            pts.append((a + t * (b - a), LINK_SPHERE_RADIUS_M))
-    return pts
+_SPHERE_STEPS: dict[int, NDArray[np.float64]] = {}  # n -> the n + 1 places 0..1 along a link
+
+
+def _link_spheres(frames: list[NDArray[np.float64]]) -> tuple[NDArray, NDArray]:
+    """Spheres along the upper arm, forearm and wrist: centres (N x 3) and radii. Vectorised per
+    link (the planner's collision check, called thousands of times a query, spent half its time
+    building these one by one)."""
+    origins = np.array([f[:3, 3] for f in frames])
+    a, b = origins[2:-1], origins[3:]
+    centres = []
+    for a_i, d_i in zip(a, b - a):
+        n = max(1, int(np.ceil(np.linalg.norm(d_i) / LINK_SPHERE_RADIUS_M)))
+        t = _SPHERE_STEPS.get(n)
+        if t is None:
+            t = _SPHERE_STEPS[n] = np.linspace(0.0, 1.0, n + 1)
+        centres.append(a_i + t[:, None] * d_i)
+    centres = np.concatenate(centres)
+    return centres, np.full(len(centres), LINK_SPHERE_RADIUS_M)
 
 
 class JointPlanner:
@@ -92,9 +101,10 @@ class JointPlanner:
         """Collision spheres of the arm and the tool at q: centres (N x 3, world) and radii."""
         frames = self.kin.frames(q)
         T = frames[-1]  # the flange
-        tool = [(T[:3, :3] @ c + T[:3, 3], r) for c, r in self.scene.tool_spheres]
-        allsph = _link_spheres(frames) + tool
-        return np.array([c for c, _ in allsph]), np.array([r for _, r in allsph])
+        link_c, link_r = _link_spheres(frames)
+        tool_c = np.array([T[:3, :3] @ c + T[:3, 3] for c, _ in self.scene.tool_spheres]).reshape(-1, 3)
+        tool_r = np.array([r for _, r in self.scene.tool_spheres], dtype=float)
+        return np.concatenate([link_c, tool_c]), np.concatenate([link_r, tool_r])
 
     def is_valid(self, q: NDArray[np.float64]) -> bool:
         q = np.asarray(q, dtype=float)
