@@ -752,6 +752,40 @@ def test_icp_tracking_of_a_noiseless_static_peg_and_hole_is_unbiased(monkeypatch
     assert max(errors_mm(0)) > 0.2  # the test sees the bias it guards against
 
 
+@pytest.mark.xfail(strict=True, reason="known bias, issue 4: the polish renders the model at 96 px over a "
+                   "~112 px window, and a direction only the silhouette fixes settles 0.3 mm off")
+def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias(monkeypatch):
+    """Rectangle seed 9's hole faces the camera with a long side: only the silhouette edges fix
+    its slide along that side. Tracked from its true pose on a noiseless view, it should stay
+    put. It settles 0.33 mm off after 2 s (0.37 after 8) along its own y instead (traced
+    2026-12-20). The polish's render size (`learned.ICP_RENDER_PX`) against the window's ~112
+    camera pixels decides it, not as a plain coarseness: after 2 s, 0.10 mm at 80 px, 0.33 at 96;
+    after 8 s, 0.08 at 128, 0.04 at 160, 0.03 at 224."""
+    from tightfit.experiments.trial import track_every_frame
+    from tightfit.perception import learned
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    def hole_error_mm(render_px):
+        monkeypatch.setattr(learned, "ICP_RENDER_PX", render_px)
+        wc = Workcell(WorkcellConfig(peg="rectangle", seed=9, camera_noise=False))
+        try:
+            gt = wc.ground_truth()
+            models = list(workcell_models(wc.config.peg_profile))
+            trk = learned.LearnedTracker(wc.robot.camera, wc.clock, models, static=(wc.hole_name,))
+            trk.initialize({wc.peg_name: gt.T_world_peg(), wc.hole_name: gt.T_world_hole()})
+            track_every_frame(wc, trk)
+            wc.clock.sleep(2.0)
+            return float(np.linalg.norm(trk.current_poses()[wc.hole_name].T_world_obj[:3, 3]
+                                        - gt.T_world_hole()[:3, 3])) * 1e3
+        finally:
+            wc.close()
+
+    default_px = learned.ICP_RENDER_PX
+    assert hole_error_mm(160) < 0.1  # the test can pass: a finer render holds the hole
+    assert hole_error_mm(default_px) < 0.1
+
+
 def test_redetection_of_a_peg_seen_past_the_open_fingers_is_not_turned():
     """A recorded depth frame (0.1 mm steps) of a re-detection (learned triangle, seed 10): the triangle stands nearly edge-on to
     the camera, a finger of the open hand in front of it. Its seen face also fits the model's far
