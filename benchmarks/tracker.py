@@ -160,7 +160,7 @@ def main() -> None:
                      "learned_depth_network_only": f"the depth-only network alone, {args.iterations} refinement steps",
                      "icp": "depth-only point-to-plane ICP baseline (point-to-point fallback when it diverges)",
                      "learned_static_mean": f"as learned, with static_window={STATIC_WINDOW}: the static hole's pose is "
-                                            "the running mean of its estimates, then of about the last "
+                                            "the running mean of its refinements, then of about the last "
                                             f"{STATIC_WINDOW} refinements (an option, off by default)",
                      "icp_static_mean": f"as icp, with static_window={STATIC_WINDOW}"},
         "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); the scripted hand is not "

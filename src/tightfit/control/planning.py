@@ -7,6 +7,7 @@ sphere clears the table by a margin and lies outside every (inflated) box.
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -60,7 +61,10 @@ class PlanningScene:
     ignore_table_below_flange_m: float = 0.0  # allow the tool near the table (grasping)
 
 
-_SPHERE_STEPS: dict[int, NDArray[np.float64]] = {}  # n -> the n + 1 places 0..1 along a link
+@functools.lru_cache(maxsize=None)
+def _sphere_steps(n: int) -> NDArray[np.float64]:
+    """The n + 1 places 0..1 along a link where its spheres sit (read only)."""
+    return np.linspace(0.0, 1.0, n + 1)
 
 
 def _link_spheres(frames: list[NDArray[np.float64]]) -> tuple[NDArray, NDArray]:
@@ -72,10 +76,7 @@ def _link_spheres(frames: list[NDArray[np.float64]]) -> tuple[NDArray, NDArray]:
     centres = []
     for a_i, d_i in zip(a, b - a):
         n = max(1, int(np.ceil(np.linalg.norm(d_i) / LINK_SPHERE_RADIUS_M)))
-        t = _SPHERE_STEPS.get(n)
-        if t is None:
-            t = _SPHERE_STEPS[n] = np.linspace(0.0, 1.0, n + 1)
-        centres.append(a_i + t[:, None] * d_i)
+        centres.append(a_i + _sphere_steps(n)[:, None] * d_i)
     centres = np.concatenate(centres)
     return centres, np.full(len(centres), LINK_SPHERE_RADIUS_M)
 

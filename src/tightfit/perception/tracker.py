@@ -219,8 +219,9 @@ class Tracker(ABC):
     static_gain = 0.15  # choice: a static object's pose averages its last ~7 refinements (1.2 s)
     # static_window=100 (the running mean, then of the last ~100 refinements, 17 s): a rectangle's
     # hole seen along its long side wanders +-0.6 mm along it from one refinement to the next, and
-    # averaging the last ~7 left it 0.18 mm off on the mean, the window 0.06 (tracker benchmark
-    # sequence). Off by default: in the insertion benchmark it cost trials (README, Pose tracker).
+    # averaging the last ~7 left it 0.195 mm off on the mean, the window 0.060 (tracker benchmark
+    # sequence). Off by default: in the insertion benchmark it cost trials (52/60 against 58/60;
+    # README, Insertion status).
     static_every = 5  # choice: refine static objects at 6 Hz
     # Off (None) by default: a static object with more than this fraction of its pixels behind an
     # occluder keeps its pose. At 0.05 it holds a hole's own pose better (tracker benchmark, holes
