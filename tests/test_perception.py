@@ -752,27 +752,24 @@ def test_icp_tracking_of_a_noiseless_static_peg_and_hole_is_unbiased(monkeypatch
     assert max(errors_mm(0)) > 0.2  # the test sees the bias it guards against
 
 
-@pytest.mark.xfail(strict=True, reason="known bias, issue 4: the polish renders the model at 96 px over a "
-                   "~112 px window, and a direction only the silhouette fixes settles 0.3 mm off")
-def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias(monkeypatch):
+def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias():
     """Rectangle seed 9's hole faces the camera with a long side: only the silhouette edges fix
-    its slide along that side. Tracked from its true pose on a noiseless view, it should stay
-    put. It settles 0.33 mm off after 2 s (0.37 after 8) along its own y instead (traced
-    2026-12-20). The polish's render size (`learned.ICP_RENDER_PX`) against the window's ~112
-    camera pixels decides it, not as a plain coarseness: after 2 s, 0.10 mm at 80 px, 0.33 at 96;
-    after 8 s, 0.08 at 128, 0.04 at 160, 0.03 at 224."""
+    its slide along that side. Tracked from its true pose on a noiseless view, it stays put when
+    the polish renders on the camera's pixel grid (the default). Resampled to 96 px over the
+    window's ~112 camera pixels it settled 0.33 mm off after 2 s, along the hole's own y (traced
+    2026-12-20): the test sees the bias it guards against."""
     from tightfit.experiments.trial import track_every_frame
     from tightfit.perception import learned
     from tightfit.sim.tracking_models import workcell_models
     from tightfit.sim.workcell import Workcell, WorkcellConfig
 
-    def hole_error_mm(render_px):
-        monkeypatch.setattr(learned, "ICP_RENDER_PX", render_px)
+    def hole_error_mm(pixel_aligned):
         wc = Workcell(WorkcellConfig(peg="rectangle", seed=9, camera_noise=False))
         try:
             gt = wc.ground_truth()
             models = list(workcell_models(wc.config.peg_profile))
-            trk = learned.LearnedTracker(wc.robot.camera, wc.clock, models, static=(wc.hole_name,))
+            trk = learned.LearnedTracker(wc.robot.camera, wc.clock, models, static=(wc.hole_name,),
+                                         pixel_aligned=pixel_aligned)
             trk.initialize({wc.peg_name: gt.T_world_peg(), wc.hole_name: gt.T_world_hole()})
             track_every_frame(wc, trk)
             wc.clock.sleep(2.0)
@@ -781,9 +778,40 @@ def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias(monke
         finally:
             wc.close()
 
-    default_px = learned.ICP_RENDER_PX
-    assert hole_error_mm(160) < 0.1  # the test can pass: a finer render holds the hole
-    assert hole_error_mm(default_px) < 0.1
+    assert hole_error_mm(pixel_aligned=True) < 0.02
+    assert hole_error_mm(pixel_aligned=False) > 0.2
+
+
+def test_a_pixel_aligned_render_at_the_true_pose_matches_the_cameras_silhouette():
+    """On the camera's own pixel grid the rendered model covers exactly the pixels where the
+    workcell camera sees it (both are MuJoCo renders of the same mesh); resampled to another size
+    the silhouette is off by pixels along its edges."""
+    from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="rectangle", seed=9, camera_noise=False))
+    try:
+        cam, gt = wc.robot.camera, wc.ground_truth()
+        K, frame = cam.intrinsics, cam.latest_frame()
+        models = list(workcell_models(wc.config.peg_profile))
+        hole = next(m for m in models if m.name == wc.hole_name)
+        T = np.linalg.inv(cam.T_world_cam) @ gt.T_world_hole()
+
+        def mismatched_pixels(renderer):
+            _, d_model, win = renderer.render(hole.name, T, K, crop_window_for(T, hole, K))
+            _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
+            seen = (d_model > 0) & (np.abs(d_obs - d_model) < 0.001)  # the camera sees the model there
+            return int(((d_model > 0) != seen).sum()), win
+
+        aligned = PriorRenderer(models, pixel_aligned=True)
+        bad, win = mismatched_pixels(aligned)
+        assert win.side_px == int(win.side_px) and (win.u - 0.5) % 1 == 0 and (win.v - 0.5) % 1 == 0
+        assert win.pixel_aligned() == win
+        assert bad == 0
+        assert mismatched_pixels(PriorRenderer(models, crop_px=96))[0] > 20
+    finally:
+        wc.close()
 
 
 def test_redetection_of_a_peg_seen_past_the_open_fingers_is_not_turned():

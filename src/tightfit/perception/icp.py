@@ -23,12 +23,16 @@ MIN_AGREEMENT = 0.3
 
 
 class ICPTracker(Tracker):
-    """Frame-to-model point-to-plane ICP on depth alone."""
+    """Frame-to-model point-to-plane ICP on depth alone.
+
+    pixel_aligned (default): the model is rendered on the camera's own pixel grid (see
+    PriorRenderer); False renders at render_px across the window, resampled."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel], render_px: int = 96,
-                 stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = None) -> None:
+                 stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = None,
+                 pixel_aligned: bool = True) -> None:
         super().__init__(camera, clock, models, static, static_window)
-        self.renderer = PriorRenderer(models, crop_px=render_px)
+        self.renderer = PriorRenderer(models, crop_px=render_px, pixel_aligned=pixel_aligned)
         self.stride = stride
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
@@ -86,7 +90,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     win, d_model = view
     if len(rivals):
         # Every start is scored in T_prev's window; T_prev's render serves ICP if it wins.
-        _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=renderer.crop_px)
+        _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
         depths = [d_model] + [renderer.render(m.name, T, K, win)[1] for T in rivals]
         k = int(np.argmax([depth_agreement(d, d_obs, tol_m)[0] for d in depths]))
         if k:
@@ -190,7 +194,8 @@ def _render_in_view(renderer: PriorRenderer, m: ObjectModel, T: NDArray, K):
         return None
     if not (0 <= win.u < K.width and 0 <= win.v < K.height):
         return None
-    return win, renderer.render(m.name, T, K, win)[1]
+    _, d, win = renderer.render(m.name, T, K, win)
+    return win, d
 
 
 # choice: a motion direction the visible surface constrains less than this fraction of the best
@@ -270,7 +275,6 @@ def _drop_explained_by(obs: NDArray, others, renderer: PriorRenderer, m: ObjectM
                        win: CropWindow, K) -> NDArray:
     """obs without the points that lie on another tracked object's model surface (rendered at its
     tracked pose in the same window), unless this object's bounding sphere is far from it."""
-    n = renderer.crop_px
     d_other = None
     for name, T in others:
         o = renderer.models[name]
@@ -280,7 +284,7 @@ def _drop_explained_by(obs: NDArray, others, renderer: PriorRenderer, m: ObjectM
         d_other = d if d_other is None else np.where((d > 0) & ((d_other == 0) | (d < d_other)), d, d_other)
     if d_other is None or not len(obs):
         return obs
-    d = d_other[_crop_pixels(obs, win, K, n)]
+    d = d_other[_crop_pixels(obs, win, K, d_other.shape[0])]
     return obs[~((d > 0) & (np.abs(obs[:, 2] - d) < OTHER_OBJECT_TOL_M))]
 
 

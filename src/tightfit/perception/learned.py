@@ -28,7 +28,11 @@ DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tra
 # The depth-only network (network.TrackNet inputs="depth"), an option beside the default.
 DEPTH_WEIGHTS = DEFAULT_WEIGHTS.parents[1] / "tracker_depth" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
-ICP_RENDER_PX = 96  # the ICP polish renders the model at this crop size (finer than the network's 64)
+# The ICP polish renders the model at one render pixel per camera pixel (pixel_aligned, default),
+# else at this crop size. Resampled, a silhouette aliases against the camera's pixels, and a
+# direction only the silhouette fixes settled a fraction of a pixel off: rectangle seed 9's hole
+# 0.33 mm on a noiseless view; aligned, 0.000 (tests/test_perception.py).
+ICP_RENDER_PX = 96
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: the network's answer is kept over ICP's only if the depth agrees with it better by this
 # much (tracker benchmark, carried small circle: 0.94 mm with no margin, 0.56 with 0.05; the
@@ -108,7 +112,8 @@ class LearnedTracker(Tracker):
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
-                 smooth_gain: float | None = None, static_window: int | None = None) -> None:
+                 smooth_gain: float | None = None, static_window: int | None = None,
+                 pixel_aligned: bool = True) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -118,7 +123,9 @@ class LearnedTracker(Tracker):
         undo every frame. rotation_weights (e.g. DEPTH_WEIGHTS): after those steps a second
         network, re-rendered at the new pose, gives the rotation (its translation is not used).
         smooth_gain: None (default) smooths noise-sized moves of the round (axis-symmetric) objects
-        with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none)."""
+        with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
+        pixel_aligned (default): the polish renders on the camera's own pixel grid (see
+        ICP_RENDER_PX); False resamples to ICP_RENDER_PX, the behaviour before 2026-12-20."""
         if smooth_gain is not None and not 0.0 < smooth_gain <= 1.0:
             raise ValueError(f"smooth_gain must be None or in (0, 1] (1: no smoothing), got {smooth_gain}")
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation
@@ -147,7 +154,8 @@ class LearnedTracker(Tracker):
                                 and m.own_turn_observability < HOLD_WEAK_TURN_OUTLINE_BELOW else 0.0
                                 for m in models}
         self.renderer = PriorRenderer(models)
-        self._icp_renderer = PriorRenderer(models, crop_px=ICP_RENDER_PX) if icp_polish else None
+        self._icp_renderer = (PriorRenderer(models, crop_px=ICP_RENDER_PX, pixel_aligned=pixel_aligned)
+                              if icp_polish else None)
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
         K = self.camera.intrinsics

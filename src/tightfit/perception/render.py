@@ -40,6 +40,13 @@ class CropWindow:
         """Offsets (px) of the n output pixel centres from the window's centre, along u or v."""
         return (np.arange(n) + 0.5) * self.side_px / n - self.side_px / 2.0
 
+    def pixel_aligned(self) -> "CropWindow":
+        """The window grown to an even whole number of camera pixels with its edges on pixel
+        boundaries, so that an n = side render samples exactly the camera's pixels (pixel
+        centres at whole coordinates, OpenCV). An aligned window is returned unchanged."""
+        n = int(np.ceil(self.side_px / 2.0 - 1e-9)) * 2
+        return CropWindow(float(np.floor(self.u) + 0.5), float(np.floor(self.v) + 0.5), float(n))
+
     def sample_grid(self, n: int = CROP_PX) -> tuple[NDArray, NDArray]:
         """Image coordinates (u, v) of the n x n output pixel centres."""
         s = self.sample_offsets(n)
@@ -77,9 +84,15 @@ def crop_observed(rgb: NDArray, depth_m: NDArray, window: CropWindow,
 
 
 class PriorRenderer:
-    """Renders object models alone (RGB + metric depth) in a crop window of a camera."""
+    """Renders object models alone (RGB + metric depth) in a crop window of a camera.
 
-    def __init__(self, models: list[ObjectModel], crop_px: int = CROP_PX) -> None:
+    pixel_aligned: every window is first snapped to whole camera pixels and rendered at one
+    render pixel per camera pixel (up to max_px; crop_px is then unused). A render resampled
+    to another size aliases a silhouette against the camera's pixels: a direction only the
+    silhouette fixes then settles a fraction of a pixel off (0.37 mm on a rectangle's hole)."""
+
+    def __init__(self, models: list[ObjectModel], crop_px: int = CROP_PX, pixel_aligned: bool = False,
+                 max_px: int = 192) -> None:
         if not models:
             raise PerceptionError("PriorRenderer needs at least one object model")
         names = [m.name for m in models]
@@ -87,17 +100,17 @@ class PriorRenderer:
             raise PerceptionError(f"object names must be unique, got {names}")
         self.models = {m.name: m for m in models}
         self.crop_px = crop_px
+        self.pixel_aligned = pixel_aligned
+        self.max_px = max_px if pixel_aligned else crop_px
         self._model = _build_model(models)
         self._data = mujoco.MjData(self._model)
         self._mocap = {m.name: int(self._model.body(f"obj_{m.name}").mocapid[0]) for m in models}
         for name in self._mocap:
             self._park(name)
-        self._renderer = mujoco.Renderer(self._model, height=crop_px, width=crop_px)
+        self._renderer = mujoco.Renderer(self._model, height=self.max_px, width=self.max_px)
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                      mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_HAZE):
             self._renderer.scene.flags[flag] = 0
-        self._rgb = np.empty((crop_px, crop_px, 3), dtype=np.uint8)
-        self._zbuf = np.empty((crop_px, crop_px), dtype=np.float32)
 
     def _park(self, name: str) -> None:
         i = self._mocap[name]
@@ -106,12 +119,17 @@ class PriorRenderer:
 
     def render(self, name: str, T_cam_obj: NDArray, K: CameraIntrinsics,
                window: CropWindow | None = None) -> tuple[NDArray[np.uint8], NDArray[np.float32], CropWindow]:
-        """RGB (n, n, 3), depth (n, n) in metres along the optical axis (0 = no surface), window."""
+        """RGB (n, n, 3), depth (n, n) in metres along the optical axis (0 = no surface), and the
+        window rendered (n = crop_px, or the pixel-aligned window's side)."""
         if name not in self.models:
             raise PerceptionError(f"unknown object {name!r}; renderer holds {list(self.models)}")
         T_cam_obj = np.asarray(T_cam_obj, dtype=float)
         if window is None:
             window = crop_window_for(T_cam_obj, self.models[name], K)
+        n = self.crop_px
+        if self.pixel_aligned:
+            window = window.pixel_aligned()
+            n = min(int(window.side_px), self.max_px)  # a window that large is resampled
         i = self._mocap[name]
         T_mj = _R_MJ_CV @ T_cam_obj[:3, :3]
         q = np.zeros(4)
@@ -137,11 +155,14 @@ class PriorRenderer:
             cam.frustum_far = ZFAR_M
         if r._gl_context:
             r._gl_context.make_current()
-        mujoco.mjr_render(r._rect, r.scene, r._mjr_context)
-        mujoco.mjr_readPixels(self._rgb, self._zbuf, r._rect, r._mjr_context)
+        rect = mujoco.MjrRect(0, 0, n, n)
+        rgb = np.empty((n, n, 3), dtype=np.uint8)
+        zbuf = np.empty((n, n), dtype=np.float32)
+        mujoco.mjr_render(rect, r.scene, r._mjr_context)
+        mujoco.mjr_readPixels(rgb, zbuf, rect, r._mjr_context)
         self._park(name)
-        rgb = np.flipud(self._rgb).copy()
-        zbuf = np.flipud(self._zbuf)
+        rgb = np.flipud(rgb).copy()
+        zbuf = np.flipud(zbuf)
         return rgb, _metric_depth(zbuf), window
 
     def close(self) -> None:
