@@ -62,10 +62,12 @@ def main() -> None:
     args = ap.parse_args()
     trackers = {"learned": LearnedTracker, "learned_unsmoothed": LearnedTracker, "learned_smoothed": LearnedTracker,
                 "learned_network_only": LearnedTracker, "icp": ICPTracker,
-                "learned_static_mean": LearnedTracker, "icp_static_mean": ICPTracker}
+                "learned_static_mean": LearnedTracker, "icp_static_mean": ICPTracker,
+                "learned_pixel_aligned": LearnedTracker, "icp_pixel_aligned": ICPTracker}
     kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
               "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {},
-              "learned_static_mean": {"static_window": STATIC_WINDOW}, "icp_static_mean": {"static_window": STATIC_WINDOW}}
+              "learned_static_mean": {"static_window": STATIC_WINDOW}, "icp_static_mean": {"static_window": STATIC_WINDOW},
+              "learned_pixel_aligned": {"pixel_aligned": True}, "icp_pixel_aligned": {"pixel_aligned": True}}
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
         kwargs.update(learned_depth={"rotation_weights": args.depth_weights},
@@ -162,7 +164,11 @@ def main() -> None:
                      "learned_static_mean": f"as learned, with static_window={STATIC_WINDOW}: the static hole's pose is "
                                             "the running mean of its refinements, then of about the last "
                                             f"{STATIC_WINDOW} refinements (an option, off by default)",
-                     "icp_static_mean": f"as icp, with static_window={STATIC_WINDOW}"},
+                     "icp_static_mean": f"as icp, with static_window={STATIC_WINDOW}",
+                     "learned_pixel_aligned": "as learned, with pixel_aligned=True: the polish renders the model on "
+                                              "the camera's own pixel grid instead of resampled to 96 px (an option, "
+                                              "off by default)",
+                     "icp_pixel_aligned": "as icp, with pixel_aligned=True"},
         "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); the scripted hand is not "
                   "an arm, so the carried peg gets no carrier prior (the trials give it the hand's motion); "
                   "poorly constrained ICP directions stay at the prediction; each object's ICP leaves out "

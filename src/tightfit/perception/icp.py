@@ -30,7 +30,7 @@ class ICPTracker(Tracker):
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel], render_px: int = 96,
                  stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = None,
-                 pixel_aligned: bool = True) -> None:
+                 pixel_aligned: bool = False) -> None:
         super().__init__(camera, clock, models, static, static_window)
         self.renderer = PriorRenderer(models, crop_px=render_px, pixel_aligned=pixel_aligned)
         self.stride = stride

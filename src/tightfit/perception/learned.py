@@ -113,7 +113,7 @@ class LearnedTracker(Tracker):
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
                  smooth_gain: float | None = None, static_window: int | None = None,
-                 pixel_aligned: bool = True) -> None:
+                 pixel_aligned: bool = False) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
