@@ -619,3 +619,37 @@ def test_the_controller_rescans_a_held_turn_only_where_the_tracker_can_and_holds
     held = Scanning(True)
     assert _rescan_own_turn(held, "pear", clock) == 0.05
     assert held.scanned_at == pytest.approx(RESCAN_STILL_S)
+
+
+@pytest.mark.parametrize("coarse_xy_m", [np.inf, 0.00035])
+def test_spiral_centres_a_peg_read_clearly_off_the_axis_even_once_its_hover_budget_is_spent(coarse_xy_m) -> None:
+    """A peg pressed on the rim does not slide (friction), and goes in only within 0.3 mm of the
+    axis. It starts 0.6 mm off with its hover budget spent: pushed at once, it stays on the rim;
+    with coarse_xy_m the spiral hovers while the reading is that far off, centres it, and it goes in."""
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] + [0.0006, 0.0, -0.0255]  # 0.5 mm above the rim
+    rim_z = world.T_world_hole[2, 3] + 0.025
+    free = world.T_world_peg
+    stuck_xy = None
+
+    def on_the_rim_it_sticks():
+        nonlocal stuck_xy
+        T = free()
+        off = np.hypot(*(T[:2, 3] - world.T_world_hole[:2, 3]))
+        if T[2, 3] <= rim_z and (off > 0.0003 or stuck_xy is not None):
+            if stuck_xy is None:
+                stuck_xy = T[:2, 3].copy()
+            T[:2, 3] = stuck_xy
+            T[2, 3] = rim_z  # resting on the top face
+        elif T[2, 3] > rim_z:
+            stuck_xy = None
+        return T
+
+    world.T_world_peg = on_the_rim_it_sticks
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=20, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                              hover_xy_m=0.0001, max_hover_s=0.0, coarse_xy_m=coarse_xy_m, max_coarse_hover_s=10.0)
+    off = np.hypot(*(world.T_world_peg()[:2, 3] - world.T_world_hole[:2, 3]))
+    if np.isinf(coarse_xy_m):
+        assert not seated and off > 0.0004  # pushed near where it was, and it stayed on the rim
+    else:
+        assert seated and off < 0.0003

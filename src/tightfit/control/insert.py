@@ -353,7 +353,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   if config.spiral_yaw_servo else None,
                                   rescan=lambda: _rescan_own_turn(tracker, peg.peg_name, clock),
                                   rescan_every_s=config.spiral_rescan_every_s,
-                                  jam_wiggle_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_jam_wiggle_rad)
+                                  jam_wiggle_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_jam_wiggle_rad,
+                                  coarse_xy_m=config.spiral_coarse_hover_xy_m,
+                                  max_coarse_hover_s=config.spiral_max_coarse_hover_s)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

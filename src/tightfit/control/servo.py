@@ -208,7 +208,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      max_grip_offset_rad: float = float("inf"), hover_yaw_rad: float = float("inf"),
                      rescan: Callable[[], float] | None = None, rescan_every_s: float = 8.0,
                      jam_wiggle_rad: float = 0.0, jam_wiggle_after_s: float = 3.0,
-                     jam_wiggle_period_s: float = 3.0) -> bool:
+                     jam_wiggle_period_s: float = 3.0, coarse_xy_m: float = float("inf"),
+                     max_coarse_hover_s: float = float("inf")) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -255,6 +256,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     error are as much as a tight outline's hole allows (the pear's 0.25 mm hole admits 0.44 deg),
     and the yaw servo holds the peg at that error, wedged (traced, learned pear seed 10: 90 s at
     6 mm deep, 0.4-0.7 deg off, read 0.2). Only with yaw_error.
+    coarse_xy_m: a peg on the rim read off the axis by more than this hovers (and is centred) even
+    once max_hover_s is spent, on a max_coarse_hover_s budget of its own: the budget is there for
+    a tracker that cannot resolve hover_xy, not for one that reads the peg clearly off (traced,
+    learned rectangle seed 3 with the pixel-aligned polish: pushed on the rim 0.5 mm off, read
+    0.5 mm off, for 25 s, until it slipped in the fingers).
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
@@ -272,6 +278,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
     deepest, t_deeper = np.inf, t0  # the deepest reading since the peg entered, and when it was reached
     tilted_hover_s = 0.0
+    coarse_hover_s = 0.0
     yaw_hover_s = 0.0
     yaw_turned = 0.0
     pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the yaw search's clock)
@@ -343,7 +350,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         hover = not entered and (xy_err > hover_xy_m or tilt > hover_tilt_rad) and hovered_s < max_hover_s
         if tilted_hover and not hover:
             tilted_hover_s += action_s
-        hover = hover or tilted_hover
+        coarse_hover = not entered and xy_err > coarse_xy_m and coarse_hover_s < max_coarse_hover_s
+        if coarse_hover and not (hover or tilted_hover):
+            coarse_hover_s += action_s
+        hover = hover or tilted_hover or coarse_hover
         if yaw_error is not None and np.isfinite(hover_yaw_rad):
             yaw_off = yaw_error(T_peg, T_hole) - yaw_swing(pushed_s)
             if not hover and not entered and abs(yaw_off) > hover_yaw_rad and yaw_hover_s < max_hover_s:

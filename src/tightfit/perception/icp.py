@@ -25,8 +25,8 @@ MIN_AGREEMENT = 0.3
 class ICPTracker(Tracker):
     """Frame-to-model point-to-plane ICP on depth alone.
 
-    pixel_aligned (default): the model is rendered on the camera's own pixel grid (see
-    PriorRenderer); False renders at render_px across the window, resampled."""
+    pixel_aligned: the model is rendered on the camera's own pixel grid (see PriorRenderer)
+    instead of at render_px across the window, resampled (an option, off by default)."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel], render_px: int = 96,
                  stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = None,

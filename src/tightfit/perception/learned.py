@@ -28,8 +28,8 @@ DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tra
 # The depth-only network (network.TrackNet inputs="depth"), an option beside the default.
 DEPTH_WEIGHTS = DEFAULT_WEIGHTS.parents[1] / "tracker_depth" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
-# The ICP polish renders the model at one render pixel per camera pixel (pixel_aligned, default),
-# else at this crop size. Resampled, a silhouette aliases against the camera's pixels, and a
+# The ICP polish renders the model at this crop size, or with pixel_aligned (an option, off) at one
+# render pixel per camera pixel. Resampled, a silhouette aliases against the camera's pixels, and a
 # direction only the silhouette fixes settled a fraction of a pixel off: rectangle seed 9's hole
 # 0.33 mm on a noiseless view; aligned, 0.000 (tests/test_perception.py).
 ICP_RENDER_PX = 96
@@ -124,8 +124,8 @@ class LearnedTracker(Tracker):
         network, re-rendered at the new pose, gives the rotation (its translation is not used).
         smooth_gain: None (default) smooths noise-sized moves of the round (axis-symmetric) objects
         with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
-        pixel_aligned (default): the polish renders on the camera's own pixel grid (see
-        ICP_RENDER_PX); False resamples to ICP_RENDER_PX, the behaviour before 2026-12-20."""
+        pixel_aligned: the polish renders on the camera's own pixel grid instead of resampled to
+        ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion status)."""
         if smooth_gain is not None and not 0.0 < smooth_gain <= 1.0:
             raise ValueError(f"smooth_gain must be None or in (0, 1] (1: no smoothing), got {smooth_gain}")
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation

@@ -227,6 +227,9 @@ class Tracker(ABC):
     # occluder keeps its pose. At 0.05 it holds a hole's own pose better (tracker benchmark, holes
     # 0.29-0.39 -> 0.26-0.39 mm), but the insertions got slower (insertion benchmark at 7cfb620:
     # 44/60 against 43, large circle median 64.7 s against 50.5, 66.4 min of wall time; README).
+    # Rectangle seed 9's hole, fixed along its long side only by silhouette edges, read 0.03 mm
+    # off until the peg came over it, then 0.8-1.8 mm in the spiral (traced 2026-12-20, learned,
+    # pixel-aligned polish): the hand hides those edges. Tried on again then (README): not kept.
     static_hold_hidden: float | None = None
     lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
     # Off (None) in the base: a carried object (see carry) whose confidence stays under

@@ -60,6 +60,13 @@ class InsertionConfig:
     # jam_wiggle; 0: off; see default_config for the pear)
     spiral_jam_wiggle_rad: float = 0.0
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
+    # On the rim and read off by more than this: hover even once spiral_max_hover_s is spent, for
+    # up to spiral_max_coarse_hover_s more (spiral_insertion's coarse_xy_m; inf: off, the default).
+    # With the pixel-aligned polish, learned rectangle seed 3 sat pushed on the rim 0.5 mm off, read
+    # so, for 25 s once its 10 s budget was spent, and slipped in the fingers (traced). Tried on
+    # 2026-12-20 with that polish and the hole held while hidden (README, Insertion status).
+    spiral_coarse_hover_xy_m: float = float("inf")
+    spiral_max_coarse_hover_s: float = 30.0
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
     # ...for an outline that fits its hole at any yaw (circles). On the rim a learned small circle
     # seldom reads both centred to 0.1 mm and upright to 1.5 deg, and its budget ran out hovering
