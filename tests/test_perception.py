@@ -755,7 +755,7 @@ def test_icp_tracking_of_a_noiseless_static_peg_and_hole_is_unbiased(monkeypatch
 def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias():
     """Rectangle seed 9's hole faces the camera with a long side: only the silhouette edges fix
     its slide along that side. Tracked from its true pose on a noiseless view, it stays put when
-    the polish renders on the camera's pixel grid (the default). Resampled to 96 px over the
+    the polish renders on the camera's pixel grid (pixel_aligned, an option). Resampled to 96 px over the
     window's ~112 camera pixels it settled 0.33 mm off after 2 s, along the hole's own y (traced
     2026-12-20): the test sees the bias it guards against."""
     from tightfit.experiments.trial import track_every_frame
