@@ -653,3 +653,58 @@ def test_spiral_centres_a_peg_read_clearly_off_the_axis_even_once_its_hover_budg
         assert not seated and off > 0.0004  # pushed near where it was, and it stayed on the rim
     else:
         assert seated and off < 0.0003
+
+
+def _sliding_in_read_deep(world: FakeWorld, slide_m_s: float, stuck_at_m: float, bias_m: float) -> None:
+    """Set world up with the peg 1.2 mm above its hole's floor, sliding further in at slide_m_s
+    however hard it is pushed, down to stuck_at_m above the floor; the tracker reads it bias_m
+    deeper than it is."""
+    hang = world.T_world_peg
+    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0012]
+    t0 = world.clock.now()
+
+    def sliding():
+        T = hang()
+        floor = world.T_world_hole[2, 3] + max(stuck_at_m, 0.0012 - slide_m_s * (world.clock.now() - t0))
+        T[2, 3] = max(T[2, 3], floor)
+        return T
+
+    world.T_world_peg = sliding
+    clean = world.get_poses
+
+    def deep():
+        poses = clean()
+        T = poses["peg"].T_world_obj.copy()
+        T[2, 3] -= bias_m
+        poses["peg"] = ObjectPose("peg", T, 1.0, False, world.clock.now())
+        return poses
+
+    world.get_poses = deep
+
+
+@pytest.mark.parametrize("sure_m", [np.inf, 0.0005])
+def test_spiral_pushes_a_peg_read_seated_on_while_it_still_slides_in(sure_m) -> None:
+    """A peg read 0.15 mm deeper than it is, still sliding in at 0.2 mm/s: read seated (1 mm) and
+    stopped at once, it ends more than 1 mm short, which the evaluator calls not seated; with
+    seated_sure it is pushed on until it reads within 0.5 mm, and ends within 0.7 mm of the floor."""
+    world = FakeWorld()
+    _sliding_in_read_deep(world, slide_m_s=0.0002, stuck_at_m=0.0, bias_m=0.00015)
+    assert spiral_insertion(_ctx(world), 0.001, timeout_s=20, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                            seated_sure_m=sure_m)
+    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    if np.isinf(sure_m):
+        assert depth > 0.001
+    else:
+        assert 0.0003 < depth < 0.0007
+
+
+def test_spiral_ends_a_peg_read_seated_that_goes_no_deeper_after_seated_still_s() -> None:
+    """Stuck 0.8 mm above the floor (read so): seated_sure does not push it to the timeout, it
+    ends seated_still_s after the peg last went deeper."""
+    world = FakeWorld()
+    _sliding_in_read_deep(world, slide_m_s=0.01, stuck_at_m=0.0008, bias_m=0.0)
+    t0 = world.clock.now()
+    assert spiral_insertion(_ctx(world), 0.001, timeout_s=20, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                            seated_sure_m=0.0005, seated_still_s=1.0)
+    assert 1.0 <= world.clock.now() - t0 < 2.0
+

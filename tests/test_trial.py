@@ -414,3 +414,28 @@ def test_the_spiral_gets_the_round_hover_budget_only_for_an_outline_that_fits_at
     r = run_trial(task, seed=0, tracker="oracle", config=cfg)
     assert r.reason == "spiral_timeout", r.reason
     assert budgets == [7.0 if task == "large_circle" else 17.0]
+
+
+def test_the_pears_spiral_gets_its_config(monkeypatch) -> None:
+    """The yaw search's and the jam wiggle's timing and the seated rule's margin come from the
+    task's InsertionConfig (the pear's search is on by default_config)."""
+    import tightfit.control.insert as insert_mod
+    from tightfit.tasks.insertion import default_config
+
+    seen = []
+
+    def spiral_that_records(*args, **kwargs):
+        seen.append(kwargs)
+        return False
+
+    monkeypatch.setattr(insert_mod, "spiral_insertion", spiral_that_records)
+    cfg = dataclasses.replace(default_config("pear"), spiral_yaw_search_after_s=7.0, spiral_yaw_search_period_s=11.0,
+                              spiral_jam_wiggle_after_s=1.5, spiral_jam_wiggle_period_s=2.5, seated_sure_m=0.0003,
+                              recoveries=0)
+    r = run_trial("pear", seed=0, tracker="oracle", config=cfg)
+    assert r.reason == "spiral_timeout", r.reason
+    (kw,) = seen
+    assert (kw["yaw_search_after_s"], kw["yaw_search_period_s"]) == (7.0, 11.0)
+    assert (kw["jam_wiggle_after_s"], kw["jam_wiggle_period_s"]) == (1.5, 2.5)
+    assert kw["seated_sure_m"] == 0.0003
+    assert kw["yaw_search_rad"] == pytest.approx(np.radians(15.0))

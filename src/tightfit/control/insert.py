@@ -352,10 +352,15 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
                                   if config.spiral_yaw_servo else None,
                                   rescan=lambda: _rescan_own_turn(tracker, peg.peg_name, clock),
+                                  yaw_search_after_s=config.spiral_yaw_search_after_s,
+                                  yaw_search_period_s=config.spiral_yaw_search_period_s,
                                   rescan_every_s=config.spiral_rescan_every_s,
                                   jam_wiggle_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_jam_wiggle_rad,
+                                  jam_wiggle_after_s=config.spiral_jam_wiggle_after_s,
+                                  jam_wiggle_period_s=config.spiral_jam_wiggle_period_s,
                                   coarse_xy_m=config.spiral_coarse_hover_xy_m,
-                                  max_coarse_hover_s=config.spiral_max_coarse_hover_s)
+                                  max_coarse_hover_s=config.spiral_max_coarse_hover_s,
+                                  seated_sure_m=config.seated_sure_m)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

@@ -209,7 +209,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      rescan: Callable[[], float] | None = None, rescan_every_s: float = 8.0,
                      jam_wiggle_rad: float = 0.0, jam_wiggle_after_s: float = 3.0,
                      jam_wiggle_period_s: float = 3.0, coarse_xy_m: float = float("inf"),
-                     max_coarse_hover_s: float = float("inf")) -> bool:
+                     max_coarse_hover_s: float = float("inf"), seated_sure_m: float = float("inf"),
+                     seated_still_s: float = 1.0, seated_max_extra_s: float = 3.0) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -226,6 +227,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     tilt; a tracker's degree of tilt error, servoed to, wedged pegs at 0.25 mm).
     Ends when the tracker sees the peg within seated_tol of full depth, inside the hole (within
     inside_xy of its axis, inside_tilt of upright), for seated_hold_s (True), or on timeout.
+    seated_sure_m (inf: off): a peg read seated but not within this of full depth is pushed on
+    while it still goes deeper: it ends once it reads within seated_sure, or has gone no deeper
+    (by 0.1 mm) for seated_still_s, or seated_max_extra_s after it first read seated. The
+    evaluator's bound is the controller's seated_tol, and a tracker a tenth of a millimetre off
+    ended a peg still sliding in at 24.0 of 25 mm (traced, learned pear seed 8: not seated).
     The arm centres only as far as the peg follows the hand: the hand's commanded offset from the
     tracked peg may drift by at most max_drag from where it started. The hand's upright servo
     keeps each finger's command within max_grip_offset of grip_command (if given), so that no
@@ -284,6 +290,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the yaw search's clock)
     rescan_at_s = rescan_every_s  # the pushed_s of the next rescan
     low_since = None
+    seat_best, t_seat_best = np.inf, t0  # the deepest reading since it first read seated, and when
     tilted_since = None
     backout_t0, backout_depth0, backout_rise, backout_tilt0 = None, 0.0, 0.0, 0.0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
@@ -295,20 +302,28 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         depth = float(T_hole_peg[2, 3])  # peg bottom above the hole floor
         # Decide on a reading that holds for seated_hold_s (a tracker's single-frame glitch must
         # neither end a good trial early nor call a peg going in "dropped"); push on meanwhile.
+        seating = False  # read seated, and pushed on (seated_sure_m): no back-out now
         if depth > seated_tol_m:
             low_since = None
-        elif low_since is None:
-            low_since = ctx.clock.now()
-        elif ctx.clock.now() - low_since >= seated_hold_s:
-            # Seated only inside the hole and upright: a dropped peg on the table is "low" too.
-            # A peg that low within inside_xy of the axis can only be in the hole (the hole's
-            # block fills the space around it), so the bound is generous for tracking error.
-            inside = np.hypot(*T_hole_peg[:2, 3]) < inside_xy_m and T_hole_peg[2, 2] > np.cos(inside_tilt_rad)
-            if inside and depth > -0.002:
-                return True
-            raise PegDropped(f"peg seen {depth * 1e3:.0f} mm below the floor level, "
-                             f"{np.hypot(*T_hole_peg[:2, 3]) * 1e3:.0f} mm from the hole axis, "
-                             f"tilted {np.degrees(np.arccos(np.clip(T_hole_peg[2, 2], -1, 1))):.1f} deg")
+        else:
+            now = ctx.clock.now()
+            if low_since is None:
+                low_since, seat_best, t_seat_best = now, depth, now
+            elif depth < seat_best - 0.0001:
+                seat_best, t_seat_best = depth, now  # still sliding in (seated_sure_m)
+            if now - low_since >= seated_hold_s:
+                # Seated only inside the hole and upright: a dropped peg on the table is "low" too.
+                # A peg that low within inside_xy of the axis can only be in the hole (the hole's
+                # block fills the space around it), so the bound is generous for tracking error.
+                inside = np.hypot(*T_hole_peg[:2, 3]) < inside_xy_m and T_hole_peg[2, 2] > np.cos(inside_tilt_rad)
+                if not (inside and depth > -0.002):
+                    raise PegDropped(f"peg seen {depth * 1e3:.0f} mm below the floor level, "
+                                     f"{np.hypot(*T_hole_peg[:2, 3]) * 1e3:.0f} mm from the hole axis, "
+                                     f"tilted {np.degrees(np.arccos(np.clip(T_hole_peg[2, 2], -1, 1))):.1f} deg")
+                if (depth <= seated_sure_m or now - t_seat_best >= seated_still_s
+                        or now - low_since >= seated_hold_s + seated_max_extra_s):
+                    return True
+                seating = True
         depth0 = depth if depth0 is None else depth0
         # Push down only when the peg is over the hole and upright; while it is off by more
         # than the clearance (or tilted) and still on the rim, hover just above so the arm can
@@ -331,7 +346,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             best_depth, t_best = depth, now  # still going in
         if entered and depth < deepest - 0.0005:
             deepest, t_deeper = depth, now
-        if entered and not backing_out and (tilt > backout_tilt_rad or now - t_best > stall_s):
+        if entered and not backing_out and not seating and (tilt > backout_tilt_rad or now - t_best > stall_s):
             backing_out = True  # tilted into a wedge, or jammed: pull out to the rim and retry
             backout_t0, backout_depth0, backout_rise, backout_tilt0 = now, depth, 0.0, tilt
         if (resume_when_straight and backing_out and backout_tilt0 > hover_tilt_rad

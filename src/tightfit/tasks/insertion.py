@@ -53,12 +53,16 @@ class InsertionConfig:
     # Swing the yaw target this far about the tracked alignment once the peg has pushed on the
     # rim for a while without going in (0: off; see default_config for the pear).
     spiral_yaw_search_rad: float = 0.0
+    spiral_yaw_search_after_s: float = 20.0  # ...after this long of pushing on the rim
+    spiral_yaw_search_period_s: float = 30.0  # ...out to its full swing over one such period
     # A tracker that holds a held peg's poorly seen yaw (the learned one: pear, hexagon) rescans
     # it after this long of pushing on the rim without going in (spiral_insertion's rescan).
     spiral_rescan_every_s: float = 8.0
     # A peg in the hole that goes no deeper has its yaw target wiggled by this much (spiral_insertion's
     # jam_wiggle; 0: off; see default_config for the pear)
     spiral_jam_wiggle_rad: float = 0.0
+    spiral_jam_wiggle_after_s: float = 3.0  # ...once it has gone no deeper for this long
+    spiral_jam_wiggle_period_s: float = 3.0
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     # On the rim and read off by more than this: hover even once spiral_max_hover_s is spent, for
     # up to spiral_max_coarse_hover_s more (spiral_insertion's coarse_xy_m; inf: off, the default).
@@ -107,6 +111,10 @@ class InsertionConfig:
     # 1.35 deg a rectangle wedged 14.8 mm in and stayed (traced, learned seed 0).
     spiral_upright_inside_above_rad: float = float("inf")
     seated_tol_m: float = 0.001
+    # A peg read seated, but not this near full depth, is pushed on while it still goes deeper
+    # (spiral_insertion's seated_sure_m): the evaluator's bound is seated_tol too, and a tracker a
+    # tenth of a millimetre off ended learned pear seed 8 at 24.0 of 25 mm ("not seated").
+    seated_sure_m: float = 0.0005
     timeout_s: float = 300.0
 
 
