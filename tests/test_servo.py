@@ -708,3 +708,21 @@ def test_spiral_ends_a_peg_read_seated_that_goes_no_deeper_after_seated_still_s(
                             seated_sure_m=0.0005, seated_still_s=1.0)
     assert 1.0 <= world.clock.now() - t0 < 2.0
 
+
+
+def test_a_cartesian_move_takes_its_distance_over_its_speed() -> None:
+    """The grasp's open-hand moves run at their own speed (grasp_speed_m_s): 6 cm at 0.1 m/s takes
+    0.6 s, against 1.2 s at the default 0.05, and both end where commanded."""
+    from tightfit.control.cartesian import CARTESIAN_SPEED_M_S
+    from tightfit.tasks import default_config
+
+    world = FakeWorld()
+    cart = CartesianArm(world.arm)
+    start = cart.T_cmd()[:3, 3]
+    cart.move_by([0.0, 0.0, 0.06], settle_s=0.0)
+    assert world.clock.now() == pytest.approx(0.06 / CARTESIAN_SPEED_M_S)
+    t = world.clock.now()
+    cart.move_by([0.0, 0.0, -0.06], settle_s=0.0, speed_m_s=0.1)
+    assert world.clock.now() - t == pytest.approx(0.6)
+    np.testing.assert_allclose(cart.T_cmd()[:3, 3], start, atol=1e-3)
+    assert default_config().grasp_speed_m_s > CARTESIAN_SPEED_M_S

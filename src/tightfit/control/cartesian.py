@@ -92,22 +92,24 @@ class CartesianArm:
         return q  # the planner says why it cannot use it
 
     def move_to(self, T_goal: NDArray[np.float64], duration_s: float | None = None, settle_s: float = 0.2,
-                block: bool = True) -> None:
-        """Straight-line (Cartesian) move of the commanded flange; raises IKError if unreachable."""
+                block: bool = True, speed_m_s: float = CARTESIAN_SPEED_M_S) -> None:
+        """Straight-line (Cartesian) move of the commanded flange at speed_m_s (or over duration_s);
+        raises IKError if unreachable."""
         dist = float(np.linalg.norm(T_goal[:3, 3] - self.T_cmd()[:3, 3]))
         n = max(1, int(np.ceil(dist / 0.01)))
         way = self._ik_path(T_goal, n)
-        duration_s = duration_s if duration_s is not None else max(0.1, dist / CARTESIAN_SPEED_M_S)
+        duration_s = duration_s if duration_s is not None else max(0.1, dist / speed_m_s)
         self.q_cmd = way[-1]
         if block:
             self.arm.execute(way, duration_s=duration_s, settle_s=settle_s)
         else:
             self.arm.command_joint_positions(way[-1])
 
-    def move_by(self, dp_world, duration_s: float | None = None, settle_s: float = 0.1, block: bool = True) -> None:
+    def move_by(self, dp_world, duration_s: float | None = None, settle_s: float = 0.1, block: bool = True,
+                speed_m_s: float = CARTESIAN_SPEED_M_S) -> None:
         T = self.T_cmd()
         T[:3, 3] += np.asarray(dp_world, dtype=float)
-        self.move_to(T, duration_s, settle_s, block)
+        self.move_to(T, duration_s, settle_s, block, speed_m_s)
 
     def plan_to(self, T_goal: NDArray[np.float64], time_limit_s: float = 0.5) -> float:
         """Collision-free joint-space move planned with RRTConnect; returns the planning time.

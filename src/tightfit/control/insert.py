@@ -197,7 +197,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                         raise InsertionAborted(f"peg out of reach where the tracker sees it, at ({p_grasp[0]:.3f}, "
                                                f"{p_grasp[1]:.3f}) m: {err}") from err
                     raise
-            cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5)
+            cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5, speed_m_s=config.grasp_speed_m_s)
             hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)
@@ -207,7 +207,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             around it are what a tracker loses it to). True if the tracker found it."""
             hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
             log.hand_actions += 1
-            cart.move_by([0.0, 0.0, rise_m], settle_s=0.3)
+            cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
             return _redetect(tracker, [peg.peg_name])
 
         approach_and_close(T_peg_table)
@@ -244,8 +244,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 # Where the peg came to rest, against where it was seen held: the shift on release,
                 # and (both readings share it) any bias the tracker had while the fingers hid it.
                 error[:2] += peg_pose()[:2, 3] - p_held[:2]
-            cart.move_by([error[0], error[1], 0.0], settle_s=0.3)
-            cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5)
+            cart.move_by([error[0], error[1], 0.0], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
+            cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5, speed_m_s=config.grasp_speed_m_s)
             hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)
@@ -257,7 +257,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             tracker.carry(peg.peg_name, flange_seen)
         for fraction in (1.0, 0.6, 0.35):  # near the workspace edge the wrist may not reach a full lift
             try:
-                cart.move_by([0.0, 0.0, fraction * config.lift_m])
+                cart.move_by([0.0, 0.0, fraction * config.lift_m], speed_m_s=config.grasp_speed_m_s)
                 break
             except IKError:
                 continue

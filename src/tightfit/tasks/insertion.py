@@ -29,6 +29,10 @@ class InsertionConfig:
     grasp_axis: str = "pi_1"  # "pi_1" (paper: the principal axis, widest grasp) or "narrow"
     grasp_below_top_m: float = 0.022  # commanded fingertip height below the peg's top face
     lift_m: float = 0.10
+    # Flange speed of the grasp's moves with the hand open (down onto the peg, up clear of it for
+    # the re-detection) and of the lift after it; the 2 cm lift that checks the grasp keeps
+    # CARTESIAN_SPEED_M_S (0.05), as does every move near the hole.
+    grasp_speed_m_s: float = 0.10
     grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
     regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
     # Before a recovery's set-down, a peg hanging within this of the palm axis gets the grasp's
