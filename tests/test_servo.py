@@ -709,7 +709,6 @@ def test_spiral_ends_a_peg_read_seated_that_goes_no_deeper_after_seated_still_s(
     assert 1.0 <= world.clock.now() - t0 < 2.0
 
 
-
 def test_a_cartesian_move_takes_its_distance_over_its_speed() -> None:
     """The grasp's open-hand moves run at their own speed (grasp_speed_m_s): 6 cm at 0.1 m/s takes
     0.6 s, against 1.2 s at the default 0.05, and both end where commanded."""

@@ -30,8 +30,9 @@ class InsertionConfig:
     grasp_below_top_m: float = 0.022  # commanded fingertip height below the peg's top face
     lift_m: float = 0.10
     # Flange speed of the grasp's moves with the hand open (down onto the peg, up clear of it for
-    # the re-detection) and of the lift after it; the 2 cm lift that checks the grasp keeps
-    # CARTESIAN_SPEED_M_S (0.05), as does every move near the hole.
+    # the re-detection, over and down again) and of the lift after it; the 2 cm lift that checks the
+    # grasp keeps CARTESIAN_SPEED_M_S (0.05), as does every move near the hole. Oracle, 60 trials,
+    # one machine, 0.05 -> 0.1: 59/60 both, 3991 -> 3588 s in all (learned: see the README).
     grasp_speed_m_s: float = 0.10
     grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
     regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
