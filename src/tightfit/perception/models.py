@@ -73,12 +73,16 @@ class ObjectModel:
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
 
-    @property
+    # Cached: the tracker asks for these several times an object a frame (~1 % of a learned
+    # trial's wall time, computed afresh); the mesh of a frozen model does not change.
+    @functools.cached_property
     def centre(self) -> NDArray[np.float64]:
-        """Centre of the bounding box (object frame)."""
-        return (self.vertices.min(axis=0) + self.vertices.max(axis=0)) / 2.0
+        """Centre of the bounding box (object frame; read-only)."""
+        c = (self.vertices.min(axis=0) + self.vertices.max(axis=0)) / 2.0
+        c.flags.writeable = False
+        return c
 
-    @property
+    @functools.cached_property
     def radius_m(self) -> float:
         """Radius of the bounding sphere about `centre`."""
         return float(np.max(np.linalg.norm(self.vertices - self.centre, axis=1)))
