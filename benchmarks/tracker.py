@@ -32,6 +32,7 @@ from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS, SMOOTH_G
 from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcell_models  # noqa: E402
 
 STATIC_WINDOW = 100  # the static_window option's columns: the hole's running mean, then of the last ~100
+WEAK_SLIDE_RATIO = 0.02  # the weak_slide_ratio option's column (tried in the insertion trials at this value)
 SEED_BASE = 9000  # held-out seeds: object placement and camera noise never used in training
 
 
@@ -63,11 +64,13 @@ def main() -> None:
     trackers = {"learned": LearnedTracker, "learned_unsmoothed": LearnedTracker, "learned_smoothed": LearnedTracker,
                 "learned_network_only": LearnedTracker, "icp": ICPTracker,
                 "learned_static_mean": LearnedTracker, "icp_static_mean": ICPTracker,
-                "learned_pixel_aligned": LearnedTracker, "icp_pixel_aligned": ICPTracker}
+                "learned_pixel_aligned": LearnedTracker, "icp_pixel_aligned": ICPTracker,
+                "learned_weak_slide": LearnedTracker}
     kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
               "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {},
               "learned_static_mean": {"static_window": STATIC_WINDOW}, "icp_static_mean": {"static_window": STATIC_WINDOW},
-              "learned_pixel_aligned": {"pixel_aligned": True}, "icp_pixel_aligned": {"pixel_aligned": True}}
+              "learned_pixel_aligned": {"pixel_aligned": True}, "icp_pixel_aligned": {"pixel_aligned": True},
+              "learned_weak_slide": {"weak_slide_ratio": WEAK_SLIDE_RATIO}}
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
         kwargs.update(learned_depth={"rotation_weights": args.depth_weights},
@@ -168,7 +171,9 @@ def main() -> None:
                      "learned_pixel_aligned": "as learned, with pixel_aligned=True: the polish renders the model on "
                                               "the camera's own pixel grid instead of resampled to 96 px (an option, "
                                               "off by default)",
-                     "icp_pixel_aligned": "as icp, with pixel_aligned=True"},
+                     "icp_pixel_aligned": "as icp, with pixel_aligned=True",
+                     "learned_weak_slide": f"as learned, with weak_slide_ratio={WEAK_SLIDE_RATIO}: a held peg's "
+                                           "poorly seen slides pulled toward the carried prediction (an option, off)"},
         "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); the scripted hand is not "
                   "an arm, so the carried peg gets no carrier prior (the trials give it the hand's motion); "
                   "poorly constrained ICP directions stay at the prediction; each object's ICP leaves out "

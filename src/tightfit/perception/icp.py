@@ -57,7 +57,8 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
              stride: int = 2, tol_m: float = 0.006,
              others: list[tuple[str, NDArray]] = (), keep_start: bool = False,
              remap_degenerate: bool = False, rivals: list[NDArray] = (),
-             start_margin: float = 0.0, hold_weak_turn: float = 0.0) -> tuple[NDArray, float, float]:
+             start_margin: float = 0.0, hold_weak_turn: float = 0.0,
+             weak_slide_anchor: NDArray | None = None, weak_slide_ratio: float = 0.0) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
     The model is rendered at T_prev (its visible surface only); observed points inside the
@@ -76,6 +77,9 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     the triangle, 1.6 -> 9.7 mm).
     rivals: other starting poses (e.g. the carrier's prediction beside a network's estimate);
     ICP starts from whichever of T_prev and these the depth image agrees with best.
+    weak_slide_anchor, weak_slide_ratio (an option, off: 0): the slides the visible surface fixes
+    poorly are pulled toward the anchor's (a held object's carried prediction) with a prior of
+    weight weak_slide_ratio (see _weak_slides_damped).
     hold_weak_turn (for a held object, whose start the hand's motion predicts): where the visible
     surface constrains a turn about the object's own axis less than this fraction of its best
     constrained direction, that turn stays at the start. The pear's near-round outline (0.01-0.04
@@ -137,6 +141,8 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
             motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m)
         if held_axis is not None:
             motion = _without_turn_about(motion, held_axis, c)
+        if weak_slide_anchor is not None and weak_slide_ratio > 0:
+            motion = _weak_slides_damped(motion, model_pts, normals, c, weak_slide_anchor, m.centre, weak_slide_ratio)
         T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
         agree, _ = depth_agreement(d_new, d_obs, tol_m)
@@ -235,6 +241,30 @@ def _weak_own_axis(T_prev: NDArray, model_pts: NDArray, normals: NDArray, centre
     H = J.T @ J
     e = np.concatenate([T_prev[:3, 2], np.zeros(3)])
     return T_prev[:3, 2] if e @ H @ e < ratio * np.linalg.eigvalsh(H)[-1] else None
+
+
+WEAK_SLIDE_BELOW = 0.1  # choice: only a slide fixed less than this fraction of the best one is damped
+
+
+def _weak_slides_damped(motion: NDArray, model_pts: NDArray, normals: NDArray, c: NDArray, T_anchor: NDArray,
+                        centre_obj: NDArray, ratio0: float) -> NDArray:
+    """The motion with the slides that the visible surface fixes poorly pulled toward the anchor
+    (a held object's prediction from its carrier). Along each eigen-direction of the translation
+    information (the sum of n n^T over the visible surface) whose eigenvalue is the fraction r
+    (under WEAK_SLIDE_BELOW) of the largest, the centre goes r / (r + ratio0) of the way from the
+    anchor to ICP's answer: a prior of weight ratio0 beside the measurement's, as a Kalman gain.
+    A triangle held with one side face toward the camera fixes its slide along that face only by
+    its edges (r ~0.005): its tracked centre jumped along it by 0.9 mm (sd) frame to frame, with
+    the depth noise, while the hand held it still (traced, learned triangle seed 1, spiral)."""
+    w, V = np.linalg.eigh(normals.T @ normals)
+    r = np.maximum(w, 0.0) / max(float(w[-1]), 1e-12)
+    gain = np.where(r < WEAK_SLIDE_BELOW, r / (r + ratio0), 1.0)
+    c_new = motion[:3, :3] @ c + motion[:3, 3]
+    c_anchor = T_anchor[:3, :3] @ centre_obj + T_anchor[:3, 3]
+    d = V.T @ (c_new - c_anchor)
+    out = motion.copy()
+    out[:3, 3] += V @ (gain * d) - V @ d
+    return out
 
 
 def _without_turn_about(motion: NDArray, axis: NDArray, centre: NDArray) -> NDArray:

@@ -113,7 +113,7 @@ class LearnedTracker(Tracker):
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
                  smooth_gain: float | None = None, static_window: int | None = None,
-                 pixel_aligned: bool = False) -> None:
+                 pixel_aligned: bool = False, weak_slide_ratio: float = 0.0) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -125,7 +125,13 @@ class LearnedTracker(Tracker):
         smooth_gain: None (default) smooths noise-sized moves of the round (axis-symmetric) objects
         with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
         pixel_aligned: the polish renders on the camera's own pixel grid instead of resampled to
-        ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion status)."""
+        ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion status).
+        weak_slide_ratio (an option, 0: off): on a held peg that is not round, the slides the visible
+        surface fixes poorly (under 10 % of the best one) are pulled toward the carried prediction, a
+        prior of this weight beside ICP's measurement (icp._weak_slides_damped). At 0.02 the carried
+        triangle's frame-to-frame jitter fell from 0.58 to 0.11 mm, but it cost insertions (README)."""
+        if weak_slide_ratio < 0:
+            raise ValueError(f"weak_slide_ratio must be >= 0 (0: off), got {weak_slide_ratio}")
         if smooth_gain is not None and not 0.0 < smooth_gain <= 1.0:
             raise ValueError(f"smooth_gain must be None or in (0, 1] (1: no smoothing), got {smooth_gain}")
         network_rotation = (not icp_polish) if network_rotation is None else network_rotation
@@ -147,6 +153,7 @@ class LearnedTracker(Tracker):
         self.icp_polish = icp_polish
         self.network_rotation = network_rotation
         self.polish_kept = 0
+        self.weak_slide_ratio = weak_slide_ratio
         self.smooth_gain = {m.name: (smooth_gain if smooth_gain is not None
                                      else SMOOTH_GAIN if m.axis_symmetric else 1.0)
                             for m in models if m.name not in static}  # a static one's are averaged already
@@ -215,7 +222,10 @@ class LearnedTracker(Tracker):
                                        remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
                                        start_margin=POLISH_START_MARGIN,
-                                       hold_weak_turn=self._hold_weak_turn[name])
+                                       hold_weak_turn=self._hold_weak_turn[name],
+                                       weak_slide_anchor=(T_pred if self.is_carried(name)
+                                                          and not self.models[name].axis_symmetric else None),
+                                       weak_slide_ratio=self.weak_slide_ratio)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name]):
