@@ -228,19 +228,17 @@ def test_a_poorly_seen_slide_is_damped_toward_the_carried_prediction():
     from tightfit.perception.icp import WEAK_SLIDE_BELOW, _weak_slides_damped
     from tightfit.perception.se3 import make_T, so3_exp
 
-    rng = np.random.default_rng(0)
     # A face seen flat on (normals along z) and a top seen edge-on (normals along x): together they
     # fix x and z; y is fixed only by a few corner normals, 0.5 % of the best direction.
     normals = np.concatenate([np.tile([0.0, 0.0, -1.0], (600, 1)), np.tile([-1.0, 0.0, 0.0], (300, 1)),
                               np.tile([0.0, -1.0, 0.0], (3, 1))])
-    pts = rng.normal(scale=0.01, size=(len(normals), 3)) + [0.0, 0.0, 0.7]
     centre_obj = np.array([0.0, 0.0, 0.035])
     T_prev = make_T(so3_exp([0.1, 0.2, 0.0]), [0.01, 0.0, 0.7])
     c = T_prev[:3, :3] @ centre_obj + T_prev[:3, 3]
     R = so3_exp([0.0, 0.0, 0.01])
     motion = make_T(R, c - R @ c + [0.001, 0.002, 0.0005])  # turns about the centre and slides
     ratio0 = 0.02
-    out = _weak_slides_damped(motion, pts, normals, c, T_prev, centre_obj, ratio0)
+    out = _weak_slides_damped(motion, normals, c, T_prev, centre_obj, ratio0)
     moved = (out[:3, :3] @ c + out[:3, 3]) - c
     r = 3.0 / 600.0
     assert r < WEAK_SLIDE_BELOW
@@ -249,7 +247,7 @@ def test_a_poorly_seen_slide_is_damped_toward_the_carried_prediction():
     # Anchored elsewhere (a prediction 1 mm further along y), y is pulled toward that instead.
     T_anchor = T_prev.copy()
     T_anchor[1, 3] += 0.001
-    out = _weak_slides_damped(motion, pts, normals, c, T_anchor, centre_obj, ratio0)
+    out = _weak_slides_damped(motion, normals, c, T_anchor, centre_obj, ratio0)
     moved = (out[:3, :3] @ c + out[:3, 3]) - c
     assert np.isclose(moved[1], 0.001 + (0.002 - 0.001) * r / (r + ratio0))
 

@@ -142,7 +142,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         if held_axis is not None:
             motion = _without_turn_about(motion, held_axis, c)
         if weak_slide_anchor is not None and weak_slide_ratio > 0:
-            motion = _weak_slides_damped(motion, model_pts, normals, c, weak_slide_anchor, m.centre, weak_slide_ratio)
+            motion = _weak_slides_damped(motion, normals, c, weak_slide_anchor, m.centre, weak_slide_ratio)
         T_new = motion @ T_prev
         _, d_new, _ = renderer.render(m.name, T_new, K, win)
         agree, _ = depth_agreement(d_new, d_obs, tol_m)
@@ -246,8 +246,8 @@ def _weak_own_axis(T_prev: NDArray, model_pts: NDArray, normals: NDArray, centre
 WEAK_SLIDE_BELOW = 0.1  # choice: only a slide fixed less than this fraction of the best one is damped
 
 
-def _weak_slides_damped(motion: NDArray, model_pts: NDArray, normals: NDArray, c: NDArray, T_anchor: NDArray,
-                        centre_obj: NDArray, ratio0: float) -> NDArray:
+def _weak_slides_damped(motion: NDArray, normals: NDArray, c: NDArray, T_anchor: NDArray, centre_obj: NDArray,
+                        ratio0: float) -> NDArray:
     """The motion with the slides that the visible surface fixes poorly pulled toward the anchor
     (a held object's prediction from its carrier). Along each eigen-direction of the translation
     information (the sum of n n^T over the visible surface) whose eigenvalue is the fraction r
