@@ -3,7 +3,8 @@
 Run: `make bench` or `.venv/bin/python benchmarks/workcell.py`. Writes
 benchmarks/results/workcell.json. Targets (issue 2): physics >= 10x real time on one core with
 the arm, the hand and a held peg in the hole touching its walls; <= 12 ms per 640x480 RGB-D
-frame; arm error median 0.8-1.6 cm, max 2-3 cm over 50 targets.
+frame; arm error median 0.8-1.6 cm, max 2-3 cm over 50 targets; the arm controller's call (run
+every physics step) well under 30 us.
 """
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ import numpy as np  # noqa: E402
 
 from _common import write_result  # noqa: E402
 from tightfit.geometry.profiles import PEG_PROFILES  # noqa: E402
-from tightfit.sim.arm import measure_arm_error  # noqa: E402
+from tightfit.robot.wam import DOF  # noqa: E402
+from tightfit.sim.arm import READY_Q, LowImpedanceController, Payload, measure_arm_error, sample_arm_errors  # noqa: E402
 from tightfit.sim.camera import measure_render_ms  # noqa: E402
 from tightfit.sim.hole_physics import measure_wall_penetration_m
 from tightfit.sim.objects import measure_clearance_m  # noqa: E402
@@ -45,6 +47,21 @@ def physics_rtf(peg: str = "large_circle") -> dict:
             "finger_contacts_at_end": len(fingers), "peg_depth_in_hole_mm": round(gt.insertion_depth_m() * 1e3, 2)}
 
 
+def controller_call_us(calls: int = 2000, batches: int = 5) -> float:
+    """Wall time of one LowImpedanceController.torques call (best of batches: the machine is
+    shared). It runs every 2 ms physics step, so it must stay far below the step's own cost."""
+    _, nominal, perr = sample_arm_errors(0)
+    ctrl = LowImpedanceController(nominal, perr.estimate(Payload()))
+    q, z = np.array(READY_Q), np.zeros(DOF)
+    best = np.inf
+    for _ in range(batches):
+        t = time.perf_counter()
+        for _ in range(calls):
+            ctrl.torques(q, z, q, z)
+        best = min(best, (time.perf_counter() - t) / calls)
+    return best * 1e6
+
+
 def main() -> None:
     result: dict = {}
     print("physics ...", flush=True)
@@ -62,6 +79,10 @@ def main() -> None:
     wc.close()
     result["render"] = {"rgbd_640x480_ms": round(render_ms, 2), "rgbd_with_noise_and_physics_ms": round(noisy_ms, 2)}
     print(result["render"], flush=True)
+
+    print("controller ...", flush=True)
+    result["controller_call_us"] = round(controller_call_us(), 2)
+    print(result["controller_call_us"], flush=True)
 
     print("arm error ...", flush=True)
     arm = measure_arm_error(seed=0, n_targets=50)

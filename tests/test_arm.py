@@ -1,7 +1,6 @@
 """Tests of the WAM model: kinematics, the MuJoCo arm, the controller and the measured imprecision."""
 from __future__ import annotations
 
-import time
 
 import mujoco
 import numpy as np
@@ -159,17 +158,15 @@ def test_no_self_contact_in_the_work_poses():
 
 
 # ----------------------------------------------------------------------------------- controller
-def test_controller_cost_is_small():
+def test_controller_torques_are_finite_and_hold_the_target_at_rest():
+    # Its cost is measured in benchmarks/workcell.py (controller_call_us), not here.
     _, nominal, perr = sample_arm_errors(0)
     ctrl = LowImpedanceController(nominal, perr.estimate(Payload()))
     q, z = np.array(READY_Q), np.zeros(DOF)
-    best = np.inf
-    for _ in range(5):  # best of 5 batches: the machine is shared
-        t = time.perf_counter()
-        for _ in range(2000):
-            ctrl.torques(q, z, q, z)
-        best = min(best, (time.perf_counter() - t) / 2000)
-    assert best < 30e-6, f"controller call took {best * 1e6:.1f} us"
+    tau = ctrl.torques(q, z, q, z)
+    assert tau.shape == (DOF,) and np.all(np.isfinite(tau))
+    # At the target and at rest the PD part is zero: what is left is gravity compensation.
+    assert np.allclose(tau, ctrl.gravity(q))
 
 
 def test_controller_gravity_uses_the_estimated_payload():

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import time
 
 import numpy as np
 import pytest
@@ -27,13 +26,11 @@ def test_committed_weights_have_a_manifest():
     assert DEFAULT_WEIGHTS.stat().st_size < 3e6
 
 
-def test_prediction_is_fast_and_shaped(policy):
+def test_prediction_is_shaped(policy):
+    # Its speed is measured in benchmarks/handmodel.py (inference_ms), not here.
     assert policy(np.array([0.1, 0.0])).shape == (3,)
     assert policy(np.zeros((5, 2))).shape == (5, 3)
-    t = time.perf_counter()
-    for _ in range(1000):
-        policy(np.array([0.1, -0.1]))
-    assert (time.perf_counter() - t) / 1000 < 1e-3
+    assert np.allclose(policy(np.zeros((5, 2)))[2], policy(np.array([0.0, 0.0])))
 
 
 def test_g_follows_the_hand_s_rotation_patterns(policy):
