@@ -129,7 +129,7 @@ class LearnedTracker(Tracker):
         weak_slide_ratio (an option, 0: off): on a held peg that is not round, the slides the visible
         surface fixes poorly (under 10 % of the best one) are pulled toward the carried prediction, a
         prior of this weight beside ICP's measurement (icp._weak_slides_damped). At 0.02 the carried
-        triangle's frame-to-frame jitter fell from 0.58 to 0.11 mm, but it cost insertions (README)."""
+        triangle's frame-to-frame jitter fell from 0.58 to 0.12 mm, but it cost insertions (README)."""
         if weak_slide_ratio < 0:
             raise ValueError(f"weak_slide_ratio must be >= 0 (0: off), got {weak_slide_ratio}")
         if smooth_gain is not None and not 0.0 < smooth_gain <= 1.0:
