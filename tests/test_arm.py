@@ -1,7 +1,6 @@
 """Tests of the WAM model: kinematics, the MuJoCo arm, the controller and the measured imprecision."""
 from __future__ import annotations
 
-
 import mujoco
 import numpy as np
 import pytest

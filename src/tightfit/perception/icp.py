@@ -263,7 +263,7 @@ def _weak_slides_damped(motion: NDArray, normals: NDArray, c: NDArray, T_anchor:
     c_anchor = T_anchor[:3, :3] @ centre_obj + T_anchor[:3, 3]
     d = V.T @ (c_new - c_anchor)
     out = motion.copy()
-    out[:3, 3] += V @ (gain * d) - V @ d
+    out[:3, 3] += V @ ((gain - 1.0) * d)
     return out
 
 
