@@ -521,3 +521,45 @@ def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():
     round_peg, round_hole = workcell_models("small_circle")
     tr = learned.LearnedTracker(SimpleNamespace(T_world_cam=np.eye(4)), None, [round_peg, round_hole])
     assert not tr.own_turn_scan_applies(round_peg.name) and tr.rescan_own_turn(round_peg.name) == 0.0
+
+
+def test_a_held_prism_that_agrees_poorly_is_rescanned_and_its_turn_found():
+    """A triangle's own turn is not held (its sides fix it), but a pose turned off the real one
+    still agrees with most of the depth and ICP stays there (traced: the closing fingers turned
+    a triangle 17 deg in a frame, tracked 12.6 deg off through a whole spiral). Held and agreeing
+    poorly for RESCAN_AGREEMENT_FRAMES, it is rescanned and the turn is found; not held, or
+    agreeing well, it is not scanned."""
+    from tightfit.perception import learned
+    from tightfit.perception.se3 import make_T, so3_exp, yaw_error_rad
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="triangle", seed=3))
+    try:
+        peg, hole = workcell_models("triangle")
+        gt = wc.ground_truth()
+        T0 = gt.T_world_peg()
+        R = so3_exp(T0[:3, 2] * np.radians(12.5))
+        c = T0[:3, :3] @ peg.centre + T0[:3, 3]
+        tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
+        tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
+
+        def yaw_off():
+            return np.degrees(yaw_error_rad(tr.get_poses()[peg.name].T_world_obj, T0, list(peg.symmetries)))
+
+        t0 = wc.robot.clock.now()
+        tr.spin(5 / 30)  # a span that is no whole number of physics steps returns (it used to spin for ever)
+        assert wc.robot.clock.now() - t0 == pytest.approx(5 / 30, abs=2e-3)
+        assert not tr.own_turn_scan_applies(peg.name)  # not held
+        tr.carry(peg.name, lambda: np.eye(4))  # held by something that stays still
+        tr.spin((learned.RESCAN_AGREEMENT_FRAMES + 2) / 30)
+        assert abs(yaw_off() - 12.5) < 0.5  # ICP keeps the wrong turn...
+        assert tr.get_poses()[peg.name].confidence < learned.RESCAN_BELOW_AGREEMENT  # ...at a poorer agreement
+        assert tr.own_turn_scan_applies(peg.name) and not tr.own_turn_scan_applies(hole.name)
+        turned = np.degrees(tr.rescan_own_turn(peg.name))
+        assert -13.5 < turned < -11.5, turned
+        assert abs(yaw_off()) < 1.0
+        tr.spin((learned.RESCAN_AGREEMENT_FRAMES + 2) / 30)
+        assert not tr.own_turn_scan_applies(peg.name)  # it agrees well now
+    finally:
+        wc.close()

@@ -10,6 +10,7 @@ optional gated ICP polish is kept only where it improves that agreement (DESIGN.
 from __future__ import annotations
 
 import pathlib
+from collections import deque
 
 import numpy as np
 import torch
@@ -82,6 +83,18 @@ SCAN_GAIN_M = 0.00002
 SCAN_ROUGH_FACTOR = 3.0
 SCAN_ROUGH_WINDOW = 5
 RESIDUAL_CLIP_M = 0.004
+# A held peg that is not round, whose own turn the view does fix (so it is not held: the triangle,
+# the rectangle), is scanned the same way on request where its depth agreement has stayed low: the
+# mean of its last RESCAN_AGREEMENT_FRAMES carried frames under RESCAN_BELOW_AGREEMENT. A pose
+# turned off the real one still agrees with most of its pixels, and ICP stays in that basin.
+# Traced, learned triangle seed 4: the closing fingers turned the peg 17 deg in a frame, the
+# bounded step leaves out such a turn about the own axis, and the tracker held it 12.6 deg off at
+# 0.91-0.94 agreement through a 120 s spiral on the rim; the held pegs of the trials that inserted
+# agree at 0.98-1.0 (5-frame means over the lift and the yaw match, triangle 1 and rectangles 3
+# and 5, learned; in the spiral 0.976 at the 5th percentile). A triangle standing in full view
+# 12 deg off agrees at 0.96 (tests/test_tracker.py).
+RESCAN_BELOW_AGREEMENT = 0.97
+RESCAN_AGREEMENT_FRAMES = 15
 # Smoothing (smooth_gain): a polished pose that moved less than SMOOTH_WITHIN_* from the frame's
 # prediction is moved only that fraction of the way there. Within it the motion is mostly the depth
 # noise (a small circle standing on the table: 0.056 mm per axis from frame to frame, 0.01 mm of
@@ -163,6 +176,8 @@ class LearnedTracker(Tracker):
         self.renderer = PriorRenderer(models)
         self._icp_renderer = (PriorRenderer(models, crop_px=ICP_RENDER_PX, pixel_aligned=pixel_aligned)
                               if icp_polish else None)
+        # The depth agreement of each held object's last frames (see RESCAN_BELOW_AGREEMENT).
+        self._held_agreement = {m.name: deque(maxlen=RESCAN_AGREEMENT_FRAMES) for m in models}
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
         K = self.camera.intrinsics
@@ -247,13 +262,24 @@ class LearnedTracker(Tracker):
                     and occluded_fraction(d_new, o_d) > self.static_hold_hidden):
                 ok = False  # partly hidden: the static pose holds (see Tracker.static_hold_hidden)
             out[name] = (T, float(agree), ok)
+            if self.is_carried(name):
+                self._held_agreement[name].append(float(agree))
+            else:
+                self._held_agreement[name].clear()
         return out
 
     def own_turn_scan_applies(self, name: str) -> bool:
-        """Whether rescan_own_turn can look at this object (its own turn is held, and tracked)."""
+        """Whether rescan_own_turn can look at this object: tracked, and either its own turn is
+        held (the pear) or it is a held peg that is not round and has agreed poorly with the
+        depth for a while (see RESCAN_BELOW_AGREEMENT)."""
         s = self._state.get(name)
-        return (self._icp_renderer is not None and self._hold_weak_turn.get(name, 0.0) > 0
-                and s is not None and not s.lost)
+        if self._icp_renderer is None or s is None or s.lost:
+            return False
+        if self._hold_weak_turn.get(name, 0.0) > 0:
+            return True
+        recent = self._held_agreement.get(name, ())
+        return (not self.models[name].axis_symmetric and self.is_carried(name)
+                and len(recent) == RESCAN_AGREEMENT_FRAMES and float(np.mean(recent)) < RESCAN_BELOW_AGREEMENT)
 
     def rescan_own_turn(self, name: str) -> float:
         """Scan the held object's turn about its own axis on the newest frame (see SCAN_SPAN_RAD)

@@ -146,7 +146,12 @@ class Tracker(ABC):
         period = 1.0 / float(self.camera.frame_rate_hz)
         end = self.clock.now() + duration_s
         while self.clock.now() < end - 1e-9:
-            self.clock.sleep(min(period, end - self.clock.now()))
+            t = self.clock.now()
+            self.clock.sleep(min(period, end - t))
+            if self.clock.now() <= t:
+                # A clock that steps in ticks (the workcell's physics) cannot sleep a rounding
+                # sliver: spin(5 / 30) used to loop there for ever.
+                break
             self.update()
 
     def get_poses(self) -> dict[str, ObjectPose]:
