@@ -539,7 +539,7 @@ def test_a_held_prism_that_agrees_poorly_is_rescanned_and_its_turn_found():
         peg, hole = workcell_models("triangle")
         gt = wc.ground_truth()
         T0 = gt.T_world_peg()
-        R = so3_exp(T0[:3, 2] * np.radians(12.5))
+        R = so3_exp(T0[:3, 2] * np.radians(15.5))
         c = T0[:3, :3] @ peg.centre + T0[:3, 3]
         tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
         tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
@@ -553,11 +553,11 @@ def test_a_held_prism_that_agrees_poorly_is_rescanned_and_its_turn_found():
         assert not tr.own_turn_scan_applies(peg.name)  # not held
         tr.carry(peg.name, lambda: np.eye(4))  # held by something that stays still
         tr.spin((learned.RESCAN_AGREEMENT_FRAMES + 2) / 30)
-        assert abs(yaw_off() - 12.5) < 0.5  # ICP keeps the wrong turn...
+        assert abs(yaw_off() - 15.5) < 0.5  # ICP keeps the wrong turn...
         assert tr.get_poses()[peg.name].confidence < learned.RESCAN_BELOW_AGREEMENT  # ...at a poorer agreement
         assert tr.own_turn_scan_applies(peg.name) and not tr.own_turn_scan_applies(hole.name)
         turned = np.degrees(tr.rescan_own_turn(peg.name))
-        assert -13.5 < turned < -11.5, turned
+        assert -16.5 < turned < -14.5, turned
         assert abs(yaw_off()) < 1.0
         tr.spin((learned.RESCAN_AGREEMENT_FRAMES + 2) / 30)
         assert not tr.own_turn_scan_applies(peg.name)  # it agrees well now

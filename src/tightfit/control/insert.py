@@ -590,8 +590,9 @@ def _plausible_hang(T_flange_peg: NDArray[np.float64], height_m: float) -> bool:
 
 
 def _rescan_own_turn(tracker: PoseTracker, name: str, clock: Clock) -> float:
-    """Let a tracker that holds a held peg's poorly seen own turn (the pear's yaw) look for it
-    afresh, with the hand still for RESCAN_STILL_S first: the turn it found (rad), 0 if none."""
+    """Let a tracker that can (own_turn_scan_applies: a held peg's poorly seen own turn, the pear's
+    yaw, or a held prism that agrees poorly with the depth) look for that turn afresh, with the
+    hand still for RESCAN_STILL_S first: the turn it found (rad), 0 if none."""
     applies = getattr(tracker, "own_turn_scan_applies", None)
     if applies is None or not applies(name):
         return 0.0

@@ -89,11 +89,12 @@ RESIDUAL_CLIP_M = 0.004
 # turned off the real one still agrees with most of its pixels, and ICP stays in that basin.
 # Traced, learned triangle seed 4: the closing fingers turned the peg 17 deg in a frame, the
 # bounded step leaves out such a turn about the own axis, and the tracker held it 12.6 deg off at
-# 0.91-0.94 agreement through a 120 s spiral on the rim; the held pegs of the trials that inserted
-# agree at 0.98-1.0 (5-frame means over the lift and the yaw match, triangle 1 and rectangles 3
-# and 5, learned; in the spiral 0.976 at the 5th percentile). A triangle standing in full view
-# 12 deg off agrees at 0.96 (tests/test_tracker.py).
-RESCAN_BELOW_AGREEMENT = 0.97
+# 0.91-0.94 agreement (0.5 s means) until the end of its 120 s spiral on the rim. Not 0.97: held
+# pegs that were right agreed at 0.95 after the lift (learned rectangle seed 9), and each scan
+# there, though it found nothing, holds the hand still and changes the trial (insertion benchmark
+# at ca24a4c: rectangle 9 then failed, rectangle 6 took 130.7 s instead of 39.4). A triangle in
+# full view 16 deg off agrees at 0.88 (tests/test_tracker.py), 12 deg off at 0.96.
+RESCAN_BELOW_AGREEMENT = 0.94
 RESCAN_AGREEMENT_FRAMES = 15
 # Smoothing (smooth_gain): a polished pose that moved less than SMOOTH_WITHIN_* from the frame's
 # prediction is moved only that fraction of the way there. Within it the motion is mostly the depth
