@@ -122,6 +122,38 @@ def test_ik_round_trip_and_limits():
     assert np.linalg.norm(kin.fk(q)[:3, 3] - [0.5, 0.1, 0.2]) < 1e-4
 
 
+def test_ik_along_a_straight_move_stays_continuous():
+    """Waypoints 1 cm apart, each solved from the one before, lie a few hundredths of a radian
+    apart. A solver drifting along the redundant direction (without the pull toward q_init) put
+    neighbours up to 0.9 rad apart on these moves (10 of 60 moves over 0.2 rad), and the arm swung
+    between them. A move that leaves the reachable space ends there."""
+    from scipy.spatial.transform import Rotation
+
+    kin = WamKinematics(WamParams.nominal())
+    rng = np.random.default_rng(0)
+    worst_per_move = []
+    for _ in range(60):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_euler("xz", [np.pi, rng.uniform(-np.pi, np.pi)]).as_matrix()  # flange down
+        T[:3, 3] = [rng.uniform(0.4, 0.7), rng.uniform(-0.3, 0.3), rng.uniform(0.12, 0.3)]
+        q = kin.ik(T, np.array(READY_Q) + rng.normal(0.0, 0.3, DOF))
+        step = rng.normal(size=3)
+        step *= 0.01 / np.linalg.norm(step)
+        worst = 0.0
+        for _ in range(10):
+            T[:3, 3] += step
+            try:
+                q_next = kin.ik(T, q)
+            except IKError:
+                break
+            worst = max(worst, float(np.abs(q_next - q).max()))
+            q = q_next
+        worst_per_move.append(worst)
+    worst_per_move = np.array(worst_per_move)
+    assert worst_per_move.max() < 0.5, f"a 1 cm step moved a joint {worst_per_move.max():.2f} rad"
+    assert np.sum(worst_per_move > 0.2) <= 2, np.round(np.sort(worst_per_move)[-5:], 2)
+
+
 def test_ik_raises_for_unreachable_target():
     kin = WamKinematics(WamParams.nominal())
     with pytest.raises(IKError) as exc:

@@ -33,6 +33,12 @@ IK_POSITION_TOL_M = 1e-4
 IK_ORIENTATION_TOL_RAD = 1e-3
 # Metres of position error that one radian of orientation error counts as in the IK residual.
 IK_ORIENTATION_WEIGHT_M_PER_RAD = 0.1
+# A faint pull of every joint toward q_init (metres of residual per radian). Unpulled, the solver
+# drifted along the arm's redundant direction near the flange-down wrist: waypoints 1 cm apart on
+# a straight move came out up to 3 rad apart, and the arm swung the open hand through a small
+# circle standing beside it (learned small circle seed 1, traced on 2026-12-22). It costs the
+# target nothing measurable: the pull on a task direction of gain s is (w / s)^2 of the error.
+IK_REST_WEIGHT_M_PER_RAD = 1e-3
 
 
 def _arr(x: ArrayLike) -> NDArray[np.float64]:
@@ -227,7 +233,7 @@ class WamKinematics:
 
         T_world_target is a 4x4 pose (or a 3-vector when position_only). Local solve from q_init
         (scipy least_squares, trust-region reflective, joint limits as bounds); the redundant
-        DOF stays near q_init because the solver takes the smallest steps that reach the target.
+        DOF stays near q_init, held there by a faint pull (IK_REST_WEIGHT_M_PER_RAD).
         """
         T_t = np.asarray(T_world_target, dtype=float)
         p_t = T_t[:3, 3] if T_t.shape == (4, 4) else T_t.reshape(3)
@@ -239,34 +245,48 @@ class WamKinematics:
         eps = 1e-6
         x0 = np.clip(np.asarray(q_init, dtype=float), self.lower + eps, self.upper - eps)
 
-        # Zero padding rows make the problem at least square: with fewer residuals than joints,
-        # scipy's trf solver stalled at 200 evaluations on ~25 % of reachable targets; padded,
-        # it converges in ~10 evaluations (measured on 200 targets in front of the robot).
-        pad = np.zeros(DOF)
-        pad_jac = np.zeros((DOF, DOF))
+        # One row a joint pulling it toward q_init (IK_REST_WEIGHT_M_PER_RAD) keeps the redundant
+        # direction where it was, and makes the problem at least square: with fewer residuals than
+        # joints, scipy's trf solver stalled at 200 evaluations on ~25 % of reachable targets.
+        q_rest = x0.copy()
 
-        def residual(q: NDArray[np.float64]) -> NDArray[np.float64]:
+        def solve(x_start: NDArray[np.float64], rest_weight: float) -> NDArray[np.float64]:
+            pad_jac = rest_weight * np.eye(DOF)
+
+            def residual(q: NDArray[np.float64]) -> NDArray[np.float64]:
+                T = self.fk(q)
+                pad = rest_weight * (q - q_rest)
+                r = p_t - T[:3, 3]
+                if position_only:
+                    return np.concatenate([r, pad])
+                return np.concatenate([r, w * rotation_error(R_t, T[:3, :3]), pad])
+
+            def jac(q: NDArray[np.float64]) -> NDArray[np.float64]:
+                # d(p_t - p)/dq = -Jv; d log(R_t R^T)/dq = -J_r^-1(log(R_t R^T)) Jw (exact)
+                F = self.frames(q)
+                J = self._jacobian_from_frames(F)
+                if position_only:
+                    return np.vstack([-J[:3], pad_jac])
+                Jr = _right_jacobian_inv(rotation_error(R_t, F[-1][:3, :3]))
+                return np.vstack([-J[:3], -w * (Jr @ J[3:]), pad_jac])
+
+            sol = least_squares(residual, x_start, jac=jac, bounds=(self.lower, self.upper), method="trf",
+                                xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=max_nfev)
+            return np.clip(sol.x, self.lower, self.upper)
+
+        def errors(q: NDArray[np.float64]) -> tuple[float, float]:
             T = self.fk(q)
-            r = p_t - T[:3, 3]
-            if position_only:
-                return np.concatenate([r, pad])
-            return np.concatenate([r, w * rotation_error(R_t, T[:3, :3]), pad])
+            rot = 0.0 if position_only else float(np.linalg.norm(rotation_error(R_t, T[:3, :3])))
+            return float(np.linalg.norm(p_t - T[:3, 3])), rot
 
-        def jac(q: NDArray[np.float64]) -> NDArray[np.float64]:
-            # d(p_t - p)/dq = -Jv; d log(R_t R^T)/dq = -J_r^-1(log(R_t R^T)) Jw (exact)
-            F = self.frames(q)
-            J = self._jacobian_from_frames(F)
-            if position_only:
-                return np.vstack([-J[:3], pad_jac])
-            Jr = _right_jacobian_inv(rotation_error(R_t, F[-1][:3, :3]))
-            return np.vstack([-J[:3], -w * (Jr @ J[3:]), pad_jac])
-
-        sol = least_squares(residual, x0, jac=jac, bounds=(self.lower, self.upper), method="trf",
-                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=max_nfev)
-        q = np.clip(sol.x, self.lower, self.upper)
-        T = self.fk(q)
-        pos_err = float(np.linalg.norm(p_t - T[:3, 3]))
-        rot_err = 0.0 if position_only else float(np.linalg.norm(rotation_error(R_t, T[:3, :3])))
+        q = x0
+        # Near a singular direction the pull holds the target off by more than the tolerance:
+        # then finish from there with a fainter pull, and at last none (short local steps).
+        for rest_weight in (IK_REST_WEIGHT_M_PER_RAD, 0.1 * IK_REST_WEIGHT_M_PER_RAD, 0.0):
+            q = solve(np.clip(q, self.lower + eps, self.upper - eps), rest_weight)
+            pos_err, rot_err = errors(q)
+            if pos_err <= position_tol_m and rot_err <= orientation_tol_rad:
+                break
         if pos_err > position_tol_m or rot_err > orientation_tol_rad:
             raise IKError("IK target not reached", residual_mm=pos_err * 1e3, residual_mrad=rot_err * 1e3)
         return q
