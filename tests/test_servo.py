@@ -490,8 +490,8 @@ def test_spiral_wiggles_the_yaw_of_a_peg_wedged_in_the_hole_by_a_tracked_yaw_err
     seated, depth = _yaw_spiral(world, 60, jam_wiggle_rad=wiggle_rad)
     if wiggle_rad:
         assert seated and depth < 0.001
-    else:
-        assert not seated and abs(depth - 0.019) < 0.0005
+    else:  # it never passes the wedge (where the spiral leaves it at the timeout varies: wedged or backed out)
+        assert not seated and not passed[0] and depth > 0.019 - 0.0005
 
 
 @pytest.mark.parametrize("hover_yaw_rad", [np.inf, np.radians(0.5)])
