@@ -210,6 +210,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
             return _redetect(tracker, [peg.peg_name])
 
+        z_standing = T_peg_table[2, 3]  # the peg's origin (its bottom face) standing on the table
         approach_and_close(T_peg_table)
         # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
         # see with the tracker where the peg sits relative to where the nominal model says the palm
@@ -238,14 +239,20 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 error[2] = min(error[2], REGRASP_MAX_RISE_M)
             else:
                 error = np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
-            cart.move_by([0.0, 0.0, -REGRASP_LIFT_M + 0.002], settle_s=0.3)
+            # Down until the peg stands 2 mm over the table where it stood (tracked), at least the
+            # lift: the closing fingers carry a peg 21-32 mm up, and let go from there a triangle
+            # held 10 deg off upright fell over (oracle seed 4) and the grasps after it closed on air.
+            down = max(REGRASP_LIFT_M, T_peg[2, 3] - z_standing) - 0.002
+            cart.move_by([0.0, 0.0, -down], settle_s=0.3)
             p_held = peg_pose()[:3, 3]
             if release_and_look(REDETECT_RISE_M):
                 # Where the peg came to rest, against where it was seen held: the shift on release,
                 # and (both readings share it) any bias the tracker had while the fingers hid it.
                 error[:2] += peg_pose()[:2, 3] - p_held[:2]
             cart.move_by([error[0], error[1], 0.0], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
-            cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2]], settle_s=0.5, speed_m_s=config.grasp_speed_m_s)
+            # (the correction is from where the hand was lifted, not from where it let go)
+            cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2] + down - (REGRASP_LIFT_M - 0.002)], settle_s=0.5,
+                         speed_m_s=config.grasp_speed_m_s)
             hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)
