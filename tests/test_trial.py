@@ -187,6 +187,15 @@ def test_a_regrasp_does_not_follow_a_height_misreading_up_off_the_peg() -> None:
     assert r.success, r.reason
 
 
+def test_the_regrasp_puts_the_peg_down_before_letting_go() -> None:
+    """The closing fingers carry the peg 21-32 mm up. Let go from there after the check lift, the
+    oracle triangle (seed 4, held 10 deg off upright) toppled, and every grasp after it closed on
+    air. Put down onto the table first, it stands, and the regrasp holds it."""
+    r = run_trial("triangle", seed=4, tracker="oracle")
+    assert "grasp failed" not in r.reason and "fell over" not in r.reason, r.reason
+    assert "align_yaw" in [name for name, _ in r.phases]  # held and lifted
+
+
 def test_a_peg_that_fell_over_when_set_down_ends_the_trial_with_a_reason() -> None:
     r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=_SeesThePegFallenOver)
     assert r.reason.startswith("aborted: the peg fell over"), r.reason

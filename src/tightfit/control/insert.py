@@ -257,6 +257,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             log.hand_actions += 1
             clock.sleep(0.3)
         else:
+            tilt = _tilt_deg(peg_pose())
+            if tilt > MAX_GRASPABLE_TILT_DEG:  # knocked over in the grasp: the grasps closed on air
+                raise InsertionAborted(f"grasp failed: the peg fell over in the grasp (it lies tilted {tilt:.0f} deg "
+                                       "as the tracker sees it), and the hand grasps only a standing peg")
             raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
         # Held from here on: a tracker that can use it predicts the peg moving with the hand, as the
         # arm's encoders and its nominal model see the hand move (the controller's own knowledge).
