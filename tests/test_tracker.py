@@ -489,28 +489,38 @@ def test_a_scan_answers_only_for_a_clear_dip():
     assert _clear_dip(turns, unjudged) is None
 
 
+def _learned_tracker_turned_about_the_peg_axis(wc, peg_name: str, deg: float):
+    """A learned tracker on the workcell started with the peg turned `deg` about its own axis
+    (the hole at its true pose); with the models, the true peg pose and its yaw error (deg)."""
+    from tightfit.perception import learned
+    from tightfit.perception.se3 import make_T, so3_exp, yaw_error_rad
+    from tightfit.sim.tracking_models import workcell_models
+
+    peg, hole = workcell_models(peg_name)
+    gt = wc.ground_truth()
+    T0 = gt.T_world_peg()
+    R = so3_exp(T0[:3, 2] * np.radians(deg))
+    c = T0[:3, :3] @ peg.centre + T0[:3, 3]
+    tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
+    tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
+
+    def yaw_off() -> float:
+        return np.degrees(yaw_error_rad(tr.get_poses()[peg.name].T_world_obj, T0, list(peg.symmetries)))
+
+    return tr, peg, hole, yaw_off
+
+
 def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():
     """Held 5 deg off in yaw (the hold keeps it there frame after frame), the pear's turn is
     found by rescan_own_turn's scan; a round peg's turn is not scanned at all."""
     from tightfit.perception import learned
-    from tightfit.perception.se3 import make_T, so3_exp, yaw_error_rad
     from tightfit.sim.tracking_models import workcell_models
     from tightfit.sim.workcell import Workcell, WorkcellConfig
 
     wc = Workcell(WorkcellConfig(peg="pear", seed=3))
     try:
-        peg, hole = workcell_models("pear")
-        gt = wc.ground_truth()
-        T0 = gt.T_world_peg()
-        R = so3_exp(T0[:3, 2] * np.radians(5.0))
-        c = T0[:3, :3] @ peg.centre + T0[:3, 3]
-        tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
-        tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
+        tr, peg, hole, yaw_off = _learned_tracker_turned_about_the_peg_axis(wc, "pear", 5.0)
         tr.spin(3 / 30)
-
-        def yaw_off():
-            return np.degrees(yaw_error_rad(tr.get_poses()[peg.name].T_world_obj, T0, list(peg.symmetries)))
-
         assert abs(yaw_off() - 5.0) < 0.1  # held
         assert tr.own_turn_scan_applies(peg.name) and not tr.own_turn_scan_applies(hole.name)
         turned = np.degrees(tr.rescan_own_turn(peg.name))
@@ -530,23 +540,11 @@ def test_a_held_prism_that_agrees_poorly_is_rescanned_and_its_turn_found():
     poorly for RESCAN_AGREEMENT_FRAMES, it is rescanned and the turn is found; not held, or
     agreeing well, it is not scanned."""
     from tightfit.perception import learned
-    from tightfit.perception.se3 import make_T, so3_exp, yaw_error_rad
-    from tightfit.sim.tracking_models import workcell_models
     from tightfit.sim.workcell import Workcell, WorkcellConfig
 
     wc = Workcell(WorkcellConfig(peg="triangle", seed=3))
     try:
-        peg, hole = workcell_models("triangle")
-        gt = wc.ground_truth()
-        T0 = gt.T_world_peg()
-        R = so3_exp(T0[:3, 2] * np.radians(15.5))
-        c = T0[:3, :3] @ peg.centre + T0[:3, 3]
-        tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
-        tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
-
-        def yaw_off():
-            return np.degrees(yaw_error_rad(tr.get_poses()[peg.name].T_world_obj, T0, list(peg.symmetries)))
-
+        tr, peg, hole, yaw_off = _learned_tracker_turned_about_the_peg_axis(wc, "triangle", 15.5)
         t0 = wc.robot.clock.now()
         tr.spin(5 / 30)  # a span that is no whole number of physics steps returns (it used to spin for ever)
         assert wc.robot.clock.now() - t0 == pytest.approx(5 / 30, abs=2e-3)
