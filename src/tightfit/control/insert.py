@@ -242,6 +242,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             # Down until the peg stands 2 mm over the table where it stood (tracked), at least the
             # lift: the closing fingers carry a peg 21-32 mm up, and let go from there a triangle
             # held 10 deg off upright fell over (oracle seed 4) and the grasps after it closed on air.
+            lift_back = REGRASP_LIFT_M - 0.002  # the check lift's own way down, 2 mm short
             down = max(REGRASP_LIFT_M, T_peg[2, 3] - z_standing) - 0.002
             cart.move_by([0.0, 0.0, -down], settle_s=0.3)
             p_held = peg_pose()[:3, 3]
@@ -251,13 +252,16 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 error[:2] += peg_pose()[:2, 3] - p_held[:2]
             cart.move_by([error[0], error[1], 0.0], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
             # (the correction is from where the hand was lifted, not from where it let go)
-            cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2] + down - (REGRASP_LIFT_M - 0.002)], settle_s=0.5,
+            cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2] + down - lift_back], settle_s=0.5,
                          speed_m_s=config.grasp_speed_m_s)
             hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)
         else:
-            tilt = _tilt_deg(peg_pose())
+            try:
+                tilt = _tilt_deg(peg_pose())
+            except TrackerLost:  # the reason below stands (a lost tracker must not start a recovery here)
+                tilt = 0.0
             if tilt > MAX_GRASPABLE_TILT_DEG:  # knocked over in the grasp: the grasps closed on air
                 raise InsertionAborted(f"grasp failed: the peg fell over in the grasp (it lies tilted {tilt:.0f} deg "
                                        "as the tracker sees it), and the hand grasps only a standing peg")

@@ -248,7 +248,7 @@ class WamKinematics:
         # One row a joint pulling it toward q_init (IK_REST_WEIGHT_M_PER_RAD) keeps the redundant
         # direction where it was, and makes the problem at least square: with fewer residuals than
         # joints, scipy's trf solver stalled at 200 evaluations on ~25 % of reachable targets.
-        q_rest = x0.copy()
+        q_rest = x0
 
         def solve(x_start: NDArray[np.float64], rest_weight: float) -> NDArray[np.float64]:
             pad_jac = rest_weight * np.eye(DOF)
