@@ -532,6 +532,32 @@ def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does
         assert abs(_yaw_of(world.T_world_peg())) > np.radians(3.0)  # still off: it never followed
 
 
+def test_spiral_ends_when_the_peg_no_longer_moves_with_the_hand() -> None:
+    """A peg caught on the top face 3 mm off the axis stays put while the centring steps take the
+    hand on: once the tracked peg reads left_hand_m from where it began in the hand, for
+    left_hand_s, the spiral raises PegDropped. A held peg, turned about by the spiral, does not."""
+    world = FakeWorld()
+    free = world.T_world_peg
+    caught_xy = world.T_world_hole[:2, 3] + [0.003, 0.0]
+
+    def caught():
+        T = free()
+        T[:2, 3] = caught_xy
+        return T
+
+    world.T_world_peg = caught
+    with pytest.raises(PegDropped, match="no longer moves with the hand"):
+        spiral_insertion(_ctx(world), 0.001, timeout_s=60, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                         max_hover_s=0.0, grip_point_peg=np.array([0.0, 0.0, 0.05]), left_hand_m=0.015)
+    # At most 1 mm of centring a step of 0.2 s: 15 mm takes at least 3 s, and then left_hand_s.
+    assert 4.0 <= world.clock.now() < 30.0
+
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0.002, 0.0, 0.035]  # 1 cm over the rim, 2 mm off
+    spiral_insertion(_ctx(world), 0.001, timeout_s=20, amplitude_rad=0.01, period_s=2, descend_m_s=0.004,
+                     grip_point_peg=np.array([0.0, 0.0, 0.05]), left_hand_m=0.015)  # seats or times out, no raise
+
+
 def test_spiral_gives_up_on_a_peg_turned_far_in_the_fingers_but_not_on_a_passing_tilt() -> None:
     world = FakeWorld()
     world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.035]  # 1 cm over the rim

@@ -77,6 +77,7 @@ RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hol
 ALIGN_YAW_RATE_RAD_S = np.radians(60.0)
 RESCAN_STILL_S = 0.3  # the hand holds still this long before a tracker rescans a held peg's own turn
 MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
+STILL_M, STILL_S = 0.002, 0.5  # a peg not re-detected is taken where tracked if it moves less than this over this
 
 
 @dataclass(frozen=True)
@@ -208,7 +209,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
             log.hand_actions += 1
             cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
-            return _redetect(tracker, [peg.peg_name])
+            return _redetect(tracker, [peg.peg_name])[peg.peg_name]
 
         z_standing = T_peg_table[2, 3]  # the peg's origin (its bottom face) standing on the table
         approach_and_close(T_peg_table)
@@ -375,7 +376,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   jam_wiggle_period_s=config.spiral_jam_wiggle_period_s,
                                   coarse_xy_m=config.spiral_coarse_hover_xy_m,
                                   max_coarse_hover_s=config.spiral_max_coarse_hover_s,
-                                  seated_sure_m=config.seated_sure_m)
+                                  seated_sure_m=config.seated_sure_m,
+                                  grip_point_peg=np.array([0.0, 0.0, h]), left_hand_m=config.spiral_left_hand_m,
+                                  left_hand_s=config.spiral_left_hand_s)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
@@ -491,11 +494,13 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             except IKError:
                 return
 
-    def put_down_and_look(T_peg_table: NDArray[np.float64], err: Exception | None) -> tuple[NDArray[np.float64], str]:
+    def put_down_and_look(T_peg_table: NDArray[np.float64],
+                          err: Exception | None) -> tuple[NDArray[np.float64], str, bool]:
         """The tracker lost the peg, sees it where only a drop could have put it, sees it turned in
-        the fingers, or the spiral ran out of time (err None): set it down where it first stood (a
-        spot of the table known to be free), let go, rise and detect it afresh. Returns its pose on
-        the table and how it was let go (for the reason a trial ends with); raises (err, or
+        the fingers, or the spiral ran out of time (err None): set it down where it last stood on
+        the table (a spot known to be free), let go, rise and detect it afresh. Returns its pose,
+        how it was let go (for the reason a trial ends with) and whether it was detected on the
+        table (else it is where the tracker sees it, standing still); raises (err, or
         TrackerLost) if it is not found."""
         log.phase("recover", clock.now())
         held = getattr(tracker, "is_carried", lambda _n: False)(peg.peg_name)
@@ -531,12 +536,20 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         hole_state = tracker.get_poses().get(peg.hole_name)
         if hole_state is None or hole_state.lost:
             names.append(peg.hole_name)
-        if not _redetect(tracker, names):
-            after = f" (set down after: {err})" if err is not None else " (set down after a spiral timeout)"
-            raise TrackerLost(f"{peg.peg_name!r} not found after setting it down{after}") from err
-        return peg_pose(), let_go
+        found = _redetect(tracker, names)
+        if not found.get(peg.hole_name, True):
+            raise TrackerLost(f"{peg.hole_name!r} not found after setting the peg down") from err
+        if not found[peg.peg_name]:
+            # Only what stands on the table is detected; a peg let go over the hole stays on its
+            # top face (traced, learned rectangle 6 and triangle 9), where the tracker still sees it.
+            T_seen = _standing_still(tracker, peg.peg_name, clock)
+            if T_seen is None:
+                after = f" (set down after: {err})" if err is not None else " (set down after a spiral timeout)"
+                raise TrackerLost(f"{peg.peg_name!r} not found after setting it down{after}") from err
+            return T_seen, let_go, False
+        return peg_pose(), let_go, True
 
-    T_table = T_peg0
+    T_table = T_spot = T_peg0  # where to grasp the peg; where it last stood on the table
     while True:
         err: Exception | None = None
         try:
@@ -549,7 +562,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 raise
             err = e
         recoveries += 1
-        T_table, let_go = put_down_and_look(T_table, err)
+        T_table, let_go, on_table = put_down_and_look(T_spot, err)
+        if on_table:
+            T_spot = T_table
         tilt = _tilt_deg(T_table)
         if tilt > MAX_GRASPABLE_TILT_DEG:
             # Grasping from above along pi_1 needs the peg standing; trying anyway only spends the
@@ -615,14 +630,28 @@ def _rescan_own_turn(tracker: PoseTracker, name: str, clock: Clock) -> float:
     return tracker.rescan_own_turn(name)
 
 
-def _redetect(tracker: PoseTracker, names: list[str]) -> bool:
+def _redetect(tracker: PoseTracker, names: list[str]) -> dict[str, bool]:
     """Detect the named objects afresh where they stand (a tracker without re-detection keeps
-    its state). True if all were found."""
+    its state): whether each was found."""
     reinitialize = getattr(tracker, "reinitialize", None)
     if reinitialize is None:
-        return True
+        return {n: True for n in names}
     found = reinitialize(names)
-    return all(found.get(n, False) for n in names)
+    return {n: bool(found.get(n, False)) for n in names}
+
+
+def _standing_still(tracker: PoseTracker, name: str, clock: Clock) -> NDArray[np.float64] | None:
+    """The tracked pose of a free object that reads standing (within MAX_GRASPABLE_TILT_DEG) and
+    still (within STILL_M over STILL_S), or None (lost, lying, or still moving)."""
+    try:
+        T0 = poses_or_raise(tracker, name)[0]
+        clock.sleep(STILL_S)
+        T1 = poses_or_raise(tracker, name)[0]
+    except TrackerLost:
+        return None
+    if np.linalg.norm(T1[:3, 3] - T0[:3, 3]) > STILL_M or _tilt_deg(T1) > MAX_GRASPABLE_TILT_DEG:
+        return None
+    return T1
 
 
 def _turn_to_upright(axis: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:

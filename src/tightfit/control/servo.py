@@ -66,9 +66,13 @@ class ServoContext:
             T_peg = yaw_from_direction(T_peg, self.T_peg_M[:3, 0], self.R_world_palm()[:, 0])
         return T_peg, T_hole
 
+    def T_world_flange_seen(self) -> NDArray[np.float64]:
+        # Where the encoders and the nominal model put the flange (the controller's own knowledge).
+        return self.arm.kin.fk(np.asarray(self.arm.arm.joint_positions()))
+
     def R_world_palm(self) -> NDArray[np.float64]:
         # The palm frame is the flange frame turned by nothing (openhand: palm z = flange z).
-        return self.arm.kin.fk(np.asarray(self.arm.arm.joint_positions()))[:3, :3]
+        return self.T_world_flange_seen()[:3, :3]
 
 
 def yaw_from_direction(T_world_peg: NDArray[np.float64], axis_peg: NDArray[np.float64],
@@ -210,7 +214,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      jam_wiggle_rad: float = 0.0, jam_wiggle_after_s: float = 3.0,
                      jam_wiggle_period_s: float = 3.0, coarse_xy_m: float = float("inf"),
                      max_coarse_hover_s: float = float("inf"), seated_sure_m: float = float("inf"),
-                     seated_still_s: float = 1.0, seated_max_extra_s: float = 3.0) -> bool:
+                     seated_still_s: float = 1.0, seated_max_extra_s: float = 3.0,
+                     grip_point_peg: NDArray | None = None, left_hand_m: float = float("inf"),
+                     left_hand_s: float = 1.0) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -270,6 +276,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
+    Raises PegDropped when the tracked grip_point_peg (where the fingers hold the peg, peg frame;
+    default its origin) reads more than left_hand_m from where it started in the flange frame (the
+    encoders' and nominal model's) for left_hand_s: the peg no longer moves with the hand (traced,
+    learned rectangle seed 6: it stayed on the hole's top face while the centring steps took the
+    open hand 35 cm away from it over 80 s, until the spiral's timeout).
     """
     def yaw_swing(pushed_s: float) -> float:
         # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
@@ -278,6 +289,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
 
     t0 = ctx.clock.now()
     T_peg0, _ = ctx.poses()
+    grip = np.append(np.zeros(3) if grip_point_peg is None else np.asarray(grip_point_peg, dtype=float), 1.0)
+
+    def grip_in_flange(T_peg: NDArray) -> NDArray:
+        return (np.linalg.inv(ctx.T_world_flange_seen()) @ T_peg @ grip)[:3]
+
+    grip_ref, left_since = grip_in_flange(T_peg0), None
     drag_ref = ctx.arm.T_cmd()[:2, 3] - T_peg0[:2, 3]  # the hand's offset from the peg as it starts
     commanded_descent = 0.0
     depth0 = None
@@ -300,6 +317,15 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         T_peg, T_hole = ctx.poses()
         T_hole_peg = np.linalg.inv(T_hole) @ T_peg
         depth = float(T_hole_peg[2, 3])  # peg bottom above the hole floor
+        if np.isfinite(left_hand_m):
+            moved = float(np.linalg.norm(grip_in_flange(T_peg) - grip_ref))
+            if moved <= left_hand_m:
+                left_since = None
+            elif left_since is None:
+                left_since = ctx.clock.now()
+            elif ctx.clock.now() - left_since >= left_hand_s:
+                raise PegDropped(f"the peg no longer moves with the hand: where the fingers held it, it reads "
+                                 f"{moved * 1e3:.0f} mm from where it was in the hand")
         # Decide on a reading that holds for seated_hold_s (a tracker's single-frame glitch must
         # neither end a good trial early nor call a peg going in "dropped"); push on meanwhile.
         seating = False  # read seated, and pushed on (seated_sure_m): no back-out now
