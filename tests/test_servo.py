@@ -534,8 +534,11 @@ def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does
 
 def test_spiral_ends_when_the_peg_no_longer_moves_with_the_hand() -> None:
     """A peg caught on the top face 3 mm off the axis stays put while the centring steps take the
-    hand on: once the tracked peg reads left_hand_m from where it began in the hand, for
-    left_hand_s, the spiral raises PegDropped. A held peg, turned about by the spiral, does not."""
+    hand on: once it has moved in the hand by left_hand_m in each of 3 windows of left_hand_s, the
+    spiral raises PegDropped. A peg that jumps once by 20 mm in the fingers and is held there
+    (oracle rectangle seed 0, traced) does not end it."""
+    kwargs = dict(amplitude_rad=0.0, period_s=2, descend_m_s=0.004, max_hover_s=0.0,
+                  grip_point_peg=np.array([0.0, 0.0, 0.05]), left_hand_m=0.004, left_hand_s=2.0)
     world = FakeWorld()
     free = world.T_world_peg
     caught_xy = world.T_world_hole[:2, 3] + [0.003, 0.0]
@@ -547,15 +550,20 @@ def test_spiral_ends_when_the_peg_no_longer_moves_with_the_hand() -> None:
 
     world.T_world_peg = caught
     with pytest.raises(PegDropped, match="no longer moves with the hand"):
-        spiral_insertion(_ctx(world), 0.001, timeout_s=60, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
-                         max_hover_s=0.0, grip_point_peg=np.array([0.0, 0.0, 0.05]), left_hand_m=0.015)
-    # At most 1 mm of centring a step of 0.2 s: 15 mm takes at least 3 s, and then left_hand_s.
-    assert 4.0 <= world.clock.now() < 30.0
+        spiral_insertion(_ctx(world), 0.001, timeout_s=60, **kwargs)
+    assert 6.0 <= world.clock.now() < 8.0  # three windows of 2 s
 
     world = FakeWorld()
-    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0.002, 0.0, 0.035]  # 1 cm over the rim, 2 mm off
-    spiral_insertion(_ctx(world), 0.001, timeout_s=20, amplitude_rad=0.01, period_s=2, descend_m_s=0.004,
-                     grip_point_peg=np.array([0.0, 0.0, 0.05]), left_hand_m=0.015)  # seats or times out, no raise
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0.0, 0.0, 0.125]  # 10 cm over the rim
+    held = world.T_world_peg
+
+    def jumped():  # slid 20 mm across the fingers at 1 s, held there since
+        T = held()
+        T[:3, 3] += [0.02, 0.0, 0.0] if world.clock.now() > 1.0 else 0.0
+        return T
+
+    world.T_world_peg = jumped
+    assert not spiral_insertion(_ctx(world), 0.001, timeout_s=12, **kwargs)  # goes on down, no raise
 
 
 def test_spiral_gives_up_on_a_peg_turned_far_in_the_fingers_but_not_on_a_passing_tilt() -> None:

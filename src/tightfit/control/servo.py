@@ -216,7 +216,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      max_coarse_hover_s: float = float("inf"), seated_sure_m: float = float("inf"),
                      seated_still_s: float = 1.0, seated_max_extra_s: float = 3.0,
                      grip_point_peg: NDArray | None = None, left_hand_m: float = float("inf"),
-                     left_hand_s: float = 1.0) -> bool:
+                     left_hand_s: float = 2.0, left_hand_windows: int = 3) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -277,10 +277,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
     Raises PegDropped when the tracked grip_point_peg (where the fingers hold the peg, peg frame;
-    default its origin) reads more than left_hand_m from where it started in the flange frame (the
-    encoders' and nominal model's) for left_hand_s: the peg no longer moves with the hand (traced,
-    learned rectangle seed 6: it stayed on the hole's top face while the centring steps took the
-    open hand 35 cm away from it over 80 s, until the spiral's timeout).
+    default its origin), in the flange frame (the encoders' and nominal model's), has moved more
+    than left_hand_m in each of left_hand_windows windows of left_hand_s in a row: the peg no
+    longer moves with the hand (traced, learned rectangle seed 6: it stayed on the hole's top face
+    while the centring steps took the hand 35 cm away from it over 80 s, until the timeout). A
+    single jump in the fingers is no such drift (oracle rectangle seed 0: 20 mm in a second, then
+    held there, and inserted).
     """
     def yaw_swing(pushed_s: float) -> float:
         # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
@@ -289,12 +291,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
 
     t0 = ctx.clock.now()
     T_peg0, _ = ctx.poses()
-    grip = np.append(np.zeros(3) if grip_point_peg is None else np.asarray(grip_point_peg, dtype=float), 1.0)
+    grip_peg = np.append(np.zeros(3) if grip_point_peg is None else np.asarray(grip_point_peg, dtype=float), 1.0)
 
     def grip_in_flange(T_peg: NDArray) -> NDArray:
-        return (np.linalg.inv(ctx.T_world_flange_seen()) @ T_peg @ grip)[:3]
+        return (np.linalg.inv(ctx.T_world_flange_seen()) @ T_peg @ grip_peg)[:3]
 
-    grip_ref, left_since = grip_in_flange(T_peg0), None
+    grip_ref, grip_ref_t, drifting = grip_in_flange(T_peg0), t0, 0
     drag_ref = ctx.arm.T_cmd()[:2, 3] - T_peg0[:2, 3]  # the hand's offset from the peg as it starts
     commanded_descent = 0.0
     depth0 = None
@@ -317,15 +319,14 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         T_peg, T_hole = ctx.poses()
         T_hole_peg = np.linalg.inv(T_hole) @ T_peg
         depth = float(T_hole_peg[2, 3])  # peg bottom above the hole floor
-        if np.isfinite(left_hand_m):
-            moved = float(np.linalg.norm(grip_in_flange(T_peg) - grip_ref))
-            if moved <= left_hand_m:
-                left_since = None
-            elif left_since is None:
-                left_since = ctx.clock.now()
-            elif ctx.clock.now() - left_since >= left_hand_s:
-                raise PegDropped(f"the peg no longer moves with the hand: where the fingers held it, it reads "
-                                 f"{moved * 1e3:.0f} mm from where it was in the hand")
+        if np.isfinite(left_hand_m) and ctx.clock.now() - grip_ref_t >= left_hand_s:
+            grip = grip_in_flange(T_peg)
+            drifting = drifting + 1 if np.linalg.norm(grip - grip_ref) > left_hand_m else 0
+            grip_ref, grip_ref_t = grip, ctx.clock.now()
+            if drifting >= left_hand_windows:
+                raise PegDropped(f"the peg no longer moves with the hand: where the fingers held it, it has moved "
+                                 f"more than {left_hand_m * 1e3:.0f} mm in the hand every {left_hand_s:.0f} s "
+                                 f"for {left_hand_windows * left_hand_s:.0f} s")
         # Decide on a reading that holds for seated_hold_s (a tracker's single-frame glitch must
         # neither end a good trial early nor call a peg going in "dropped"); push on meanwhile.
         seating = False  # read seated, and pushed on (seated_sure_m): no back-out now

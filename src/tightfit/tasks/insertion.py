@@ -115,12 +115,13 @@ class InsertionConfig:
     # never, the walls align it; 0: always). The fingers hold a peg's tilt against the walls: at
     # 1.35 deg a rectangle wedged 14.8 mm in and stayed (traced, learned seed 0).
     spiral_upright_inside_above_rad: float = float("inf")
-    # The spiral ends (PegDropped) where the tracked peg, at the fingers' height, reads this far from
-    # where it began in the hand for spiral_left_hand_s: it has left the fingers. A held peg moves
-    # 2-7 mm in the hand over a spiral (traced, learned rectangle seed 6, until a corner caught and
-    # the hand went on without it).
-    spiral_left_hand_m: float = 0.015
-    spiral_left_hand_s: float = 1.0
+    # The spiral ends (PegDropped) where the tracked peg, at the fingers' height, moves in the hand
+    # by more than spiral_left_hand_m in each of 3 windows of spiral_left_hand_s in a row: the hand
+    # goes on without it. Held, a peg moves 1-4 mm in the hand per 2 s of spiral, or jumps once
+    # (oracle rectangle seed 0: 20 mm, then held); left on the hole's top face, learned rectangle
+    # seed 6 drifted 4-16 mm per 2 s, for 80 s (traced).
+    spiral_left_hand_m: float = 0.004
+    spiral_left_hand_s: float = 2.0
     seated_tol_m: float = 0.001
     # A peg read seated, but not this near full depth, is pushed on while it still goes deeper
     # (spiral_insertion's seated_sure_m): the evaluator's bound is seated_tol too, and a tracker a
