@@ -535,7 +535,7 @@ def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does
 def test_spiral_ends_when_the_peg_no_longer_moves_with_the_hand() -> None:
     """A peg caught on the top face 3 mm off the axis stays put while the centring steps take the
     hand on: once it has moved in the hand by left_hand_m in each of 3 windows of left_hand_s, the
-    spiral raises PegDropped. A peg that jumps once by 20 mm in the fingers and is held there
+    spiral raises PegDropped (GraspSlipped while it is still between the fingers). A peg that jumps once by 20 mm in the fingers and is held there
     (oracle rectangle seed 0, traced) does not end it."""
     kwargs = dict(amplitude_rad=0.0, period_s=2, descend_m_s=0.004, max_hover_s=0.0,
                   grip_point_peg=np.array([0.0, 0.0, 0.05]), left_hand_m=0.004, left_hand_s=2.0)
@@ -550,6 +550,20 @@ def test_spiral_ends_when_the_peg_no_longer_moves_with_the_hand() -> None:
 
     world.T_world_peg = caught
     with pytest.raises(PegDropped, match="no longer moves with the hand"):
+        spiral_insertion(_ctx(world), 0.001, timeout_s=60, **{**kwargs, "left_hand_s": 3.0})
+    assert 9.0 <= world.clock.now() < 12.0  # three windows of 3 s: the hand 45 mm off, out of the fingers
+
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0.0, 0.0, 0.125]  # 10 cm over the rim
+    held = world.T_world_peg
+
+    def sliding():  # slides along the fingers at 2.5 mm/s, still between them after 6 s
+        T = held()
+        T[:3, 3] += [0.0025 * world.clock.now(), 0.0, 0.0]
+        return T
+
+    world.T_world_peg = sliding
+    with pytest.raises(GraspSlipped, match="no longer moves with the hand"):
         spiral_insertion(_ctx(world), 0.001, timeout_s=60, **kwargs)
     assert 6.0 <= world.clock.now() < 8.0  # three windows of 2 s
 

@@ -19,6 +19,10 @@ from tightfit.robot.interfaces import Clock, Hand
 from tightfit.robot.wam import IKError, rot_z
 
 
+# A grip point further than this from the palm axis is out of the fingers' reach
+BETWEEN_FINGERS_M = 0.03
+
+
 class PegDropped(RuntimeError):
     """The tracker sees the peg somewhere it can only be if the hand let it go."""
 
@@ -276,10 +280,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     Raises GraspSlipped when the peg, not in the hole, stays tilted past slipped_tilt for
     slipped_s: it has turned in the fingers (traced: a rectangle's corner caught on the rim
     snapped it to 25-35 deg), and the hand's small tilt range cannot bring it back.
-    Raises PegDropped when the tracked grip_point_peg (where the fingers hold the peg, peg frame;
-    default its origin), in the flange frame (the encoders' and nominal model's), has moved more
-    than left_hand_m in each of left_hand_windows windows of left_hand_s in a row: the peg no
-    longer moves with the hand (traced, learned rectangle seed 6: it stayed on the hole's top face
+    Raises PegDropped (GraspSlipped while it is still within BETWEEN_FINGERS_M of the palm axis)
+    when the tracked grip_point_peg (where the fingers hold the peg, peg frame; default its
+    origin), in the flange frame (the encoders' and nominal model's), has moved more than
+    left_hand_m in each of left_hand_windows windows of left_hand_s in a row: the peg no longer
+    moves with the hand (traced, learned rectangle seed 6: it stayed on the hole's top face
     while the centring steps took the hand 35 cm away from it over 80 s, until the timeout). A
     single jump in the fingers is no such drift (oracle rectangle seed 0: 20 mm in a second, then
     held there, and inserted).
@@ -324,9 +329,14 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             drifting = drifting + 1 if np.linalg.norm(grip - grip_ref) > left_hand_m else 0
             grip_ref, grip_ref_t = grip, ctx.clock.now()
             if drifting >= left_hand_windows:
-                raise PegDropped(f"the peg no longer moves with the hand: where the fingers held it, it has moved "
-                                 f"more than {left_hand_m * 1e3:.0f} mm in the hand every {left_hand_s:.0f} s "
-                                 f"for {left_hand_windows * left_hand_s:.0f} s")
+                what = (f"the peg no longer moves with the hand: where the fingers held it, it has moved more than "
+                        f"{left_hand_m * 1e3:.0f} mm in the hand every {left_hand_s:.0f} s for "
+                        f"{left_hand_windows * left_hand_s:.0f} s")
+                # Still between the fingers, it is set down as it hangs (oracle triangle seed 3, let go
+                # where it was, fell over); out of them, there is nothing in the hand to set down.
+                if np.hypot(grip[0], grip[1]) < BETWEEN_FINGERS_M:
+                    raise GraspSlipped(what)
+                raise PegDropped(what)
         # Decide on a reading that holds for seated_hold_s (a tracker's single-frame glitch must
         # neither end a good trial early nor call a peg going in "dropped"); push on meanwhile.
         seating = False  # read seated, and pushed on (seated_sure_m): no back-out now
