@@ -624,6 +624,29 @@ def test_plan_to_first_rises_out_of_a_start_the_planner_calls_in_collision() -> 
     np.testing.assert_allclose(cart.T_cmd()[:3, 3], goal[:3, 3], atol=1e-3)
 
 
+def test_a_planned_detour_is_timed_by_its_length_not_by_its_ends() -> None:
+    """A plan that swings a joint out by 1.5 rad and back to near where it began takes its whole
+    travel over JOINT_SPEED_RAD_S (traced: timed by its ends, 0.5 s, such a set-down flung the held
+    peg out of the workcell); a straight plan is timed by its span, as before."""
+    from tightfit.control.cartesian import JOINT_SPEED_RAD_S
+    from tightfit.control.planning import JointPlanner, PlanningScene
+
+    world = FakeWorld()
+    cart = CartesianArm(world.arm, JointPlanner(world.arm.kin, PlanningScene()))
+    q0 = cart.q_cmd.copy()
+    q_goal = world.arm.kin.ik(world.arm.kin.fk(q0) @ _translate(0.0, 0.0, -0.01), q_init=q0)
+    straight = np.linspace(q0, q_goal, 40)
+    out = q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.5])
+    detour = np.vstack([np.linspace(q0, out, 20), np.linspace(out, q_goal, 20)])
+    for path, travel in ((straight, np.max(np.abs(q_goal - q0))), (detour, 3.0)):
+        cart.q_cmd = q0.copy()
+        cart.planner.plan = lambda *_args, path=path: path
+        t0 = world.clock.now()
+        cart.plan_to(world.arm.kin.fk(q_goal))
+        took = world.clock.now() - t0 - 0.3  # less the settle
+        assert took == pytest.approx(max(0.5, travel / JOINT_SPEED_RAD_S), rel=0.02)
+
+
 def test_spiral_goes_on_with_the_hand_where_the_arm_cannot_reach_its_step() -> None:
     """The wrist at a joint limit (every arm step raises IKError for a while): the spiral does
     not end there; the hand goes on spiralling and the arm holds, then follows again."""

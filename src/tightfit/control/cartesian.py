@@ -128,7 +128,11 @@ class CartesianArm:
             self.planning_time_s += self.planner.last_planning_time_s
             if self.log is not None:
                 self.log.planning_s += self.planner.last_planning_time_s
-        span = float(np.max(np.abs(path[-1] - path[0])))
-        self.arm.execute(path, duration_s=max(0.5, span / JOINT_SPEED_RAD_S), settle_s=0.3)
+        # Timed by the path's own length (the largest joint's travel, step by step), not by its ends:
+        # a detour that came back near its start was run in 0.5 s and flung the held peg out of the
+        # workcell at 3-6 m/s (traced, learned rectangle seed 9's set-down). A straight path, as
+        # every plan in the oracle trials traced, is timed as before.
+        length = float(np.sum(np.max(np.abs(np.diff(np.asarray(path), axis=0)), axis=1))) if len(path) > 1 else 0.0
+        self.arm.execute(path, duration_s=max(0.5, length / JOINT_SPEED_RAD_S), settle_s=0.3)
         self.q_cmd = path[-1]
         return self.planner.last_planning_time_s
