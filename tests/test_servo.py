@@ -219,21 +219,27 @@ def test_translation_servo_stops_where_the_peg_no_longer_follows_the_arm_down() 
     assert floor - free()[2, 3] > 0.05
 
 
+def _caught_3mm_off_the_axis() -> FakeWorld:
+    """A world whose peg stays caught 3 mm off the hole's axis, whatever the hand does."""
+    world = FakeWorld()
+    free = world.T_world_peg
+    caught_xy = world.T_world_hole[:2, 3] + [0.003, 0.0]
+
+    def caught():
+        T = free()
+        T[:2, 3] = caught_xy
+        return T
+
+    world.T_world_peg = caught
+    return world
+
+
 def test_spiral_centres_only_as_far_as_the_peg_follows() -> None:
     """A peg caught 3 mm off the hole's axis stays put whatever the arm does: with max_drag the
     hand's commanded offset from it drifts by at most that much (plus one step), without it the
     centring steps drag the hand on for the whole spiral."""
     def run(max_drag_m):
-        world = FakeWorld()
-        free = world.T_world_peg
-        caught_xy = world.T_world_hole[:2, 3] + [0.003, 0.0]
-
-        def caught():
-            T = free()
-            T[:2, 3] = caught_xy
-            return T
-
-        world.T_world_peg = caught
+        world = _caught_3mm_off_the_axis()
         ctx = _ctx(world)
         x0 = ctx.arm.T_cmd()[:2, 3]
         spiral_insertion(ctx, 0.001, timeout_s=6, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
@@ -535,20 +541,12 @@ def test_spiral_turns_a_peg_off_in_yaw_above_the_rim_where_pressed_on_it_it_does
 def test_spiral_ends_when_the_peg_no_longer_moves_with_the_hand() -> None:
     """A peg caught on the top face 3 mm off the axis stays put while the centring steps take the
     hand on: once it has moved in the hand by left_hand_m in each of 3 windows of left_hand_s, the
-    spiral raises PegDropped (GraspSlipped while it is still between the fingers). A peg that jumps once by 20 mm in the fingers and is held there
-    (oracle rectangle seed 0, traced) does not end it."""
+    spiral raises PegDropped (GraspSlipped while it is still between the fingers). A peg that
+    jumps once by 20 mm in the fingers and is held there (oracle rectangle seed 0, traced) does
+    not end it."""
     kwargs = dict(amplitude_rad=0.0, period_s=2, descend_m_s=0.004, max_hover_s=0.0,
                   grip_point_peg=np.array([0.0, 0.0, 0.05]), left_hand_m=0.004, left_hand_s=2.0)
-    world = FakeWorld()
-    free = world.T_world_peg
-    caught_xy = world.T_world_hole[:2, 3] + [0.003, 0.0]
-
-    def caught():
-        T = free()
-        T[:2, 3] = caught_xy
-        return T
-
-    world.T_world_peg = caught
+    world = _caught_3mm_off_the_axis()
     with pytest.raises(PegDropped, match="no longer moves with the hand"):
         spiral_insertion(_ctx(world), 0.001, timeout_s=60, **{**kwargs, "left_hand_s": 3.0})
     assert 9.0 <= world.clock.now() < 12.0  # three windows of 3 s: the hand 45 mm off, out of the fingers
