@@ -156,9 +156,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
     def peg_pose() -> NDArray[np.float64]:
         return poses_or_raise(tracker, peg.peg_name, peg.hole_name)[0]
 
-    def flange_seen() -> NDArray[np.float64]:
-        # Where the encoders and the nominal model put the flange (the controller's own knowledge).
-        return kin.fk(np.asarray(arm.joint_positions(), dtype=float))
+    flange_seen = ctx.T_world_flange_seen  # the encoders through the nominal model
 
     def hang_seen() -> NDArray[np.float64]:
         # The tracked peg in the flange frame: how it hangs in the hand now.

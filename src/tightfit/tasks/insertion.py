@@ -115,9 +115,9 @@ class InsertionConfig:
     # never, the walls align it; 0: always). The fingers hold a peg's tilt against the walls: at
     # 1.35 deg a rectangle wedged 14.8 mm in and stayed (traced, learned seed 0).
     spiral_upright_inside_above_rad: float = float("inf")
-    # The spiral ends (PegDropped) where the tracked peg, at the fingers' height, moves in the hand
-    # by more than spiral_left_hand_m in each of 3 windows of spiral_left_hand_s in a row: the hand
-    # goes on without it. Held, a peg moves 1-4 mm in the hand per 2 s of spiral, or jumps once
+    # The spiral ends (GraspSlipped, or PegDropped once out of the fingers) where the tracked peg, at
+    # the fingers' height, moves in the hand by more than spiral_left_hand_m in each of 3 windows of
+    # spiral_left_hand_s in a row: the hand goes on without it. Held, a peg moves 1-4 mm in the hand per 2 s of spiral, or jumps once
     # (oracle rectangle seed 0: 20 mm, then held); left on the hole's top face, learned rectangle
     # seed 6 drifted 4-16 mm per 2 s, for 80 s (traced).
     spiral_left_hand_m: float = 0.004
