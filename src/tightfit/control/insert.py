@@ -48,6 +48,11 @@ GRASP_RETRIES = 2  # extra grasps after a miss
 # The regrasp's height correction is +21 to +32 mm on every oracle grasp: more is a misreading.
 REGRASP_MAX_RISE_M = 0.04
 REDETECT_RISE_M = 0.05  # open fingers this far above the grasp are clear of the peg's cluster
+# A peg read after the check lift further than this both from where the lift would have taken it
+# and from where it was is a misreading: the tracker has lost it (traced, learned rectangle seed 7:
+# 22 mm off, confidence 0.66, while the peg tilted from 13 to 16 deg in the fingers).
+LIFT_READING_TOL_M = 0.012
+LOST_LIFT_GAP_M = 0.003  # a peg lost in the check lift is let go with its lowest corner this high
 # A spiral that timed out is tried again from a fresh grasp only with this much of the task's time
 # left: setting the peg down, grasping, tilting and reaching the rim again take ~45 s.
 RETRY_MIN_S = 70.0
@@ -201,31 +206,53 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             log.hand_actions += 1
             clock.sleep(0.3)
 
+        def held_by_hand(held: bool) -> None:
+            # A tracker that can use it predicts a held peg moving with the hand, as the arm's
+            # encoders and its nominal model see the hand move (the controller's own knowledge).
+            if hasattr(tracker, "carry"):
+                tracker.carry(peg.peg_name, flange_seen if held else None)
+
         def release_and_look(rise_m: float) -> bool:
             """Open the hand, rise clear of the peg and detect it afresh on the table (the fingers
             around it are what a tracker loses it to). True if the tracker found it."""
+            held_by_hand(False)
             hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
             log.hand_actions += 1
             cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
             return _redetect(tracker, [peg.peg_name])[peg.peg_name]
 
-        z_standing = T_peg_table[2, 3]  # the peg's origin (its bottom face) standing on the table
+        table_z = lowest_corner_z(T_peg_table)  # the table under the peg, as it stood there
         approach_and_close(T_peg_table)
         # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
         # see with the tracker where the peg sits relative to where the nominal model says the palm
         # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
         for grasp_no in range(config.regrasps + GRASP_RETRIES):
+            T_before = None
             try:
-                z_before = peg_pose()[2, 3]
+                T_before = peg_pose()
+                # Carried in the check lift too: the palm hides the top face, and a peg rising
+                # free to the tracker slid 15-22 mm along its axis out of its pose and was lost,
+                # on every grasp (traced, learned rectangle seed 7, held 13-16 deg off upright).
+                held_by_hand(True)
                 cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
                 T_peg = peg_pose()
+                moved = T_peg[:3, 3] - T_before[:3, 3]
+                if min(np.linalg.norm(moved - [0.0, 0.0, REGRASP_LIFT_M]), np.linalg.norm(moved)) > LIFT_READING_TOL_M:
+                    raise TrackerLost(f"{peg.peg_name!r} read {np.linalg.norm(moved) * 1e3:.0f} mm away after the "
+                                      "check lift, neither lifted with the hand nor left standing")
             except TrackerLost:
-                # Lost while the fingers closed over it: put it down, look again, grasp anew.
+                # Lost while the fingers closed over it, or in the check lift: put it down, look
+                # again, grasp anew. Lost in the lift, it is first taken back down the lift and as
+                # far as it was last seen up in the hand: let go from where the tracker lost it, a
+                # rectangle held 16 deg off upright fell over (traced, learned seed 7).
+                if T_before is not None:
+                    carried_up = max(0.0, lowest_corner_z(T_before) - table_z - LOST_LIFT_GAP_M)
+                    cart.move_by([0.0, 0.0, -(REGRASP_LIFT_M + carried_up)], settle_s=0.3)
                 if not release_and_look(REDETECT_RISE_M):
                     raise
                 approach_and_close(peg_pose())
                 continue
-            lifted = T_peg[2, 3] - z_before > REGRASP_LIFT_M / 2
+            lifted = moved[2] > REGRASP_LIFT_M / 2
             if lifted and grasp_no >= config.regrasps:
                 break
             expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
@@ -238,11 +265,14 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 error[2] = min(error[2], REGRASP_MAX_RISE_M)
             else:
                 error = np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
-            # Down until the peg stands 2 mm over the table where it stood (tracked), at least the
+            # Down until the peg's lowest corner is 2 mm over the table (tracked), at least the
             # lift: the closing fingers carry a peg 21-32 mm up, and let go from there a triangle
             # held 10 deg off upright fell over (oracle seed 4) and the grasps after it closed on air.
+            # Its corner, not its bottom face's centre: a rectangle hangs 13-15 deg tilted after
+            # the grasp, and that centre put 2 mm up pressed a corner 4-5 mm into the table, which
+            # turned the peg on in the fingers (traced, learned seeds 7 and 8: to 26 deg, and over).
             lift_back = REGRASP_LIFT_M - 0.002  # the check lift's own way down, 2 mm short
-            down = max(REGRASP_LIFT_M, T_peg[2, 3] - z_standing) - 0.002
+            down = max(REGRASP_LIFT_M, lowest_corner_z(T_peg) - table_z) - 0.002
             cart.move_by([0.0, 0.0, -down], settle_s=0.3)
             p_held = peg_pose()[:3, 3]
             if release_and_look(REDETECT_RISE_M):
@@ -265,10 +295,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 raise InsertionAborted(f"grasp failed: the peg fell over in the grasp (it lies tilted {tilt:.0f} deg "
                                        "as the tracker sees it), and the hand grasps only a standing peg")
             raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
-        # Held from here on: a tracker that can use it predicts the peg moving with the hand, as the
-        # arm's encoders and its nominal model see the hand move (the controller's own knowledge).
-        if hasattr(tracker, "carry"):
-            tracker.carry(peg.peg_name, flange_seen)
+        held_by_hand(True)  # held from here on
         for fraction in (1.0, 0.6, 0.35):  # near the workspace edge the wrist may not reach a full lift
             try:
                 cart.move_by([0.0, 0.0, fraction * config.lift_m], speed_m_s=config.grasp_speed_m_s)
@@ -410,7 +437,14 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             except IKError:
                 continue
         slipped = np.arccos(np.clip(-T_fp[2, 2], -1.0, 1.0)) >= config.set_down_regrip_below_rad
-        pivot = config.set_down_pivot_on_table and slipped
+        try:
+            peg_pose()
+            seen = True
+        except TrackerLost:
+            seen = False
+        # The pivot stands the peg up as the tracker sees it; unseen, the wrist turns it upright in
+        # the air as it last hung.
+        pivot = config.set_down_pivot_on_table and slipped and seen
         if not slipped:
             # Back to the grasp's own command first: after the servos one finger may have let go
             # (traced, small circle seed 5: the thumb off, the two fingers pushing the standing
@@ -507,6 +541,16 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             # Lost in the lift, before its hang was seen: set it down as a grasp holds it. Opened
             # where it was, the hand dropped a triangle 5 cm onto its side (traced, learned seed 4).
             T_fp = _nominal_hang(peg.height_m)
+        if held and isinstance(err, TrackerLost):
+            # Lost in the hand: the tracker's last pose of it (carried with the hand since) is how
+            # it hung then, and a slip may have turned it since the lift (traced, learned rectangle
+            # seed 7: lost 0.6 s after slipping to 25 deg; set down as it hung at the lift, it was
+            # let go 30 deg off upright and fell over).
+            last = tracker.get_poses().get(peg.peg_name)
+            T_last = None if last is None else np.linalg.inv(flange_seen()) @ last.T_world_obj
+            if T_last is not None and _plausible_hang(T_last, peg.height_m):
+                T_fp = T_last
+                let_go = f"unseen in the hand, last seen {_tilt_deg(flange_seen() @ T_fp):.0f} deg from upright"
         if held and isinstance(err, (PegDropped, TrackerLost)):
             tracker.carry(peg.peg_name, None)  # not in the hand (or not seen there): free
             held = False

@@ -151,7 +151,12 @@ class JointPlanner:
         # Shortcut by a fixed number of attempts, not a time budget: a time-bounded simplifier
         # returns a different path under load, and the trial would no longer repeat its seed.
         path = ss.getSolutionPath()
-        ss.getPathSimplifier().reduceVertices(path, SIMPLIFY_STEPS)
+        simplifier = ss.getPathSimplifier()
+        simplifier.reduceVertices(path, SIMPLIFY_STEPS)
+        # Then pulled taut (deterministic): shortcuts between random vertices alone left a set-down
+        # path 3.79 rad long between ends 0.50 rad apart, and the arm swung the held peg through the
+        # air to 0.9 m up and off the far side of the workcell (traced, learned rectangle seed 9).
+        simplifier.ropeShortcutPath(path)
         path.interpolate(INTERPOLATED_STATES)
         return np.array([[path.getState(k)[i] for i in range(DOF)] for k in range(path.getStateCount())])
 
