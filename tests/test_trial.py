@@ -103,17 +103,15 @@ def test_a_peg_lost_in_the_hand_is_set_down_detected_again_and_inserted() -> Non
 
 
 class _LosesThePegInTheLift(_LosesThePegOnce):
-    """Loses the peg as soon as the controller lifts it from the table (the lift after the grasp's
-    check, before the peg's hang in the hand has been seen), until it is detected again. The
-    controller says the hand holds the peg from the check lift on, and says so again as it lifts."""
+    """Loses the peg as soon as the controller says the hand holds it (the lift, before the
+    peg's hang in the hand has been seen), until it is detected again."""
 
     lost_from_s = float("inf")
     truth = None
 
     def carry(self, name, T_world_carrier=None):
-        lifting = T_world_carrier is not None and self.is_carried(name)  # held since the check lift
         super().carry(name, T_world_carrier)
-        if lifting and self.lost_from_s == float("inf"):  # the first lift only
+        if T_world_carrier is not None and self.lost_from_s == float("inf"):  # the first carry only
             self.lost_from_s = self.clock.now()
 
     def reinitialize(self, names=None, estimator=None):
@@ -244,51 +242,6 @@ def test_a_misreading_after_the_check_lift_is_a_loss_and_the_peg_goes_back_down_
     height, tilt = tr.at_open
     assert height < 0.006 and tilt < 6.0, tr.at_open  # back on the table, not 4-5 cm up
     assert "align_yaw" in [name for name, _ in r.phases]  # grasped afresh and lifted
-    assert r.success, r.reason
-
-
-class _RecordsCarry(OracleTracker):
-    """The oracle, recording when the controller says the hand holds the peg (carry) and when
-    it says it is free, and when the hand opens."""
-
-    def __init__(self, wc):
-        super().__init__(wc)
-        self.calls, self.opened = [], []
-
-    def carry(self, name, T_world_carrier=None):
-        self.calls.append((self.clock.now(), T_world_carrier is not None))
-        super().carry(name, T_world_carrier)
-
-
-def test_the_check_lift_carries_the_peg_with_the_hand_and_frees_it_before_the_hand_opens() -> None:
-    """The palm hides a held peg's top face: rising free to the tracker in the check lift, a learned
-    tracker's rectangle slid along its axis out of its pose and was lost on every grasp (seed 7).
-    The controller says the hand holds it from the check lift on, and that it is free again before
-    the fingers open to put it down for the regrasp."""
-    from tightfit.robot import openhand
-
-    made = []
-
-    def factory(wc):
-        tr = _RecordsCarry(wc)
-        hand, set_actuators = wc.robot.hand, wc.robot.hand.set_actuators
-
-        def recording(a, duration_s=0.2):
-            if np.allclose(a, openhand.OPEN_COMMAND):
-                tr.opened.append(wc.clock.now())
-            set_actuators(a, duration_s)
-
-        hand.set_actuators = recording
-        made.append(tr)
-        return tr
-
-    r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=factory)
-    tr = made[0]
-    t_held = next(t for t, held in tr.calls if held)
-    t_align = next(t for name, t in r.phases if name == "align_yaw")
-    assert t_held < t_align - 3.0  # from the first check lift, seconds before the lift to the hole
-    t_open = next(t for t in tr.opened if t > t_held)  # the regrasp lets go
-    assert any(t_held < t <= t_open and not held for t, held in tr.calls)  # freed first
     assert r.success, r.reason
 
 

@@ -206,16 +206,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             log.hand_actions += 1
             clock.sleep(0.3)
 
-        def held_by_hand(held: bool) -> None:
-            # A tracker that can use it predicts a held peg moving with the hand, as the arm's
-            # encoders and its nominal model see the hand move (the controller's own knowledge).
-            if hasattr(tracker, "carry"):
-                tracker.carry(peg.peg_name, flange_seen if held else None)
-
         def release_and_look(rise_m: float) -> bool:
             """Open the hand, rise clear of the peg and detect it afresh on the table (the fingers
             around it are what a tracker loses it to). True if the tracker found it."""
-            held_by_hand(False)
             hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
             log.hand_actions += 1
             cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
@@ -230,10 +223,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             T_before = None
             try:
                 T_before = peg_pose()
-                # Carried in the check lift too: the palm hides the top face, and a peg rising
-                # free to the tracker slid 15-22 mm along its axis out of its pose and was lost,
-                # on every grasp (traced, learned rectangle seed 7, held 13-16 deg off upright).
-                held_by_hand(True)
                 cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
                 T_peg = peg_pose()
                 moved = T_peg[:3, 3] - T_before[:3, 3]
@@ -295,7 +284,13 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 raise InsertionAborted(f"grasp failed: the peg fell over in the grasp (it lies tilted {tilt:.0f} deg "
                                        "as the tracker sees it), and the hand grasps only a standing peg")
             raise InsertionAborted("grasp failed: the tracker does not see the peg rise with the hand")
-        held_by_hand(True)  # held from here on
+        # Held from here on: a tracker that can use it predicts the peg moving with the hand, as the
+        # arm's encoders and its nominal model see the hand move (the controller's own knowledge).
+        # Not in the check lift: a pose spoilt by the closing fingers (11-13 mm off), carried, stayed
+        # off along the peg's hidden axis, and three grasps in a row read the lift wrong (traced,
+        # learned rectangle seed 0 at abef4cb; carried there, seeds 0-8 inserted 5 of 8 as without).
+        if hasattr(tracker, "carry"):
+            tracker.carry(peg.peg_name, flange_seen)
         for fraction in (1.0, 0.6, 0.35):  # near the workspace edge the wrist may not reach a full lift
             try:
                 cart.move_by([0.0, 0.0, fraction * config.lift_m], speed_m_s=config.grasp_speed_m_s)
@@ -403,7 +398,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   max_coarse_hover_s=config.spiral_max_coarse_hover_s,
                                   seated_sure_m=config.seated_sure_m,
                                   grip_point_peg=np.array([0.0, 0.0, h]), left_hand_m=config.spiral_left_hand_m,
-                                  left_hand_s=config.spiral_left_hand_s)
+                                  left_hand_s=config.spiral_left_hand_s,
+                                  follow_inside_gain=config.spiral_follow_inside_gain)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
