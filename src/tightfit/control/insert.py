@@ -398,8 +398,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   max_coarse_hover_s=config.spiral_max_coarse_hover_s,
                                   seated_sure_m=config.seated_sure_m,
                                   grip_point_peg=np.array([0.0, 0.0, h]), left_hand_m=config.spiral_left_hand_m,
-                                  left_hand_s=config.spiral_left_hand_s,
-                                  follow_inside_gain=config.spiral_follow_inside_gain)
+                                  left_hand_s=config.spiral_left_hand_s)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

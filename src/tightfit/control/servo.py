@@ -220,8 +220,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      max_coarse_hover_s: float = float("inf"), seated_sure_m: float = float("inf"),
                      seated_still_s: float = 1.0, seated_max_extra_s: float = 3.0,
                      grip_point_peg: NDArray | None = None, left_hand_m: float = float("inf"),
-                     left_hand_s: float = 2.0, left_hand_windows: int = 3,
-                     follow_inside_gain: float = 0.0) -> bool:
+                     left_hand_s: float = 2.0, left_hand_windows: int = 3) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -289,11 +288,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     while the centring steps took the hand 35 cm away from it over 80 s, until the timeout). A
     single jump in the fingers is no such drift (oracle rectangle seed 0: 20 mm in a second, then
     held there, and inserted).
-    follow_inside_gain (0: off): inside the hole, the arm gives way sideways to the walls. Each
-    action the commanded flange xy moves by this fraction toward where the encoders (through the
-    nominal model) put the flange, less the offset the two had as the peg entered (the arm's sag
-    under gravity): a hand held off the hole's axis presses the peg on a wall, and the friction
-    held a rectangle 14-16 mm in for 95 s (traced, learned seed 0).
     """
     def yaw_swing(pushed_s: float) -> float:
         # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
@@ -310,7 +304,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     grip_ref, grip_ref_t, drifting = grip_in_flange(T_peg0), t0, 0
     drag_ref = ctx.arm.T_cmd()[:2, 3] - T_peg0[:2, 3]  # the hand's offset from the peg as it starts
     commanded_descent = 0.0
-    sag_xy = np.zeros(2)  # the encoders' flange less the commanded one as the peg entered
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
     deepest, t_deeper = np.inf, t0  # the deepest reading since the peg entered, and when it was reached
@@ -385,7 +378,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             raise GraspSlipped(f"peg tilted {np.degrees(tilt):.0f} deg in the hand for {slipped_s:.0f} s")
         if not entered and depth < ctx.hole_depth_m - entered_m:
             entered, best_depth, t_best = True, depth, now
-            sag_xy = ctx.T_world_flange_seen()[:2, 3] - ctx.arm.T_cmd()[:2, 3]
             deepest, t_deeper = depth, now
         if entered and depth < best_depth - 0.0005:
             best_depth, t_best = depth, now  # still going in
@@ -454,9 +446,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         # Inside the hole the walls hold it centred: steps on a noisy xy reading would only push
         # the peg sideways against them, and a sideways push on the hand tilts it into a wedge.
         step_xy = -centring_gain * e_world[:2] * float(not entered or backing_out)
-        if follow_inside_gain > 0.0 and entered and not backing_out:
-            pushed_xy = ctx.T_world_flange_seen()[:2, 3] - ctx.arm.T_cmd()[:2, 3] - sag_xy
-            step_xy = follow_inside_gain * pushed_xy
         n = np.linalg.norm(step_xy)
         if n > max_centring_step_m:
             step_xy *= max_centring_step_m / n

@@ -122,9 +122,6 @@ class InsertionConfig:
     # seed 6 drifted 4-16 mm per 2 s, for 80 s (traced).
     spiral_left_hand_m: float = 0.004
     spiral_left_hand_s: float = 2.0
-    # Inside the hole the arm gives way sideways to the walls by this fraction a spiral action
-    # (spiral_insertion's follow_inside_gain; 0: off)
-    spiral_follow_inside_gain: float = 0.0
     seated_tol_m: float = 0.001
     # A peg read seated, but not this near full depth, is pushed on while it still goes deeper
     # (spiral_insertion's seated_sure_m): the evaluator's bound is seated_tol too, and a tracker a
