@@ -690,6 +690,40 @@ def test_the_controller_rescans_a_held_turn_only_where_the_tracker_can_and_holds
     assert held.scanned_at == pytest.approx(RESCAN_STILL_S)
 
 
+def test_a_held_turn_the_scan_does_not_pin_down_is_looked_at_from_other_wrist_turns_and_the_wrist_turns_back():
+    """_look_for_own_turn: after an unsure scan, the wrist turns the held peg to each view in turn
+    and scans there until one scan is sure, then turns back; a sure scan, or a tracker that cannot
+    scan, costs no motion."""
+    from tightfit.control.insert import _look_for_own_turn
+    from tightfit.geometry.insertion import yaw_error_rad
+
+    class Scanning:
+        def __init__(self, sure_after):  # how many scans until one is sure (0: sure already)
+            self.scans, self.sure_after, self.last_own_turn_sure, self.seen_at = 0, sure_after, sure_after == 0, []
+
+        def own_turn_scan_applies(self, name):
+            return True
+
+        def rescan_own_turn(self, name):
+            self.scans += 1
+            self.seen_at.append(-np.degrees(yaw_error_rad(ctx.arm.T_cmd()[:3, :3], T0[:3, :3], 1)))
+            self.last_own_turn_sure = self.scans >= self.sure_after
+            return 0.0
+
+    world = FakeWorld()
+    ctx = _ctx(world)
+    T0 = ctx.arm.T_cmd()
+    for sure_after, views_seen in ((2, [60.0, -60.0]), (1, [60.0]), (3, [60.0, -60.0])):
+        tracker = Scanning(sure_after)
+        _look_for_own_turn(ctx, tracker, "peg", (60.0, -60.0))
+        assert tracker.seen_at == pytest.approx(views_seen, abs=0.5)  # scanned at each view, until sure
+        assert np.allclose(ctx.arm.T_cmd(), T0, atol=1e-4)  # and turned back (to the IK's residual)
+    t = world.clock.now()
+    for tracker, views in ((Scanning(0), (60.0, -60.0)), (Scanning(2), ()), (object(), (60.0, -60.0))):
+        _look_for_own_turn(ctx, tracker, "peg", views)
+        assert getattr(tracker, "scans", 0) == 0 and world.clock.now() == t  # nothing to look for: no motion
+
+
 @pytest.mark.parametrize("coarse_xy_m", [np.inf, 0.00035])
 def test_spiral_centres_a_peg_read_clearly_off_the_axis_even_once_its_hover_budget_is_spent(coarse_xy_m) -> None:
     """A peg pressed on the rim does not slide (friction), and goes in only within 0.3 mm of the

@@ -447,6 +447,24 @@ def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
     assert HOLD_WEAK_TURN_OUTLINE_BELOW < seen["hexagon"] < seen["rectangle"] < seen["triangle"]
 
 
+def test_a_scan_is_sure_of_a_sharp_dip_only():
+    """_sharp_dip, behind last_own_turn_sure: a V-shaped curve's bottom is sharp, wherever it lies;
+    a broad valley's best, a jagged curve's best, or a best at the scan's end is not."""
+    from tightfit.perception.learned import _sharp_dip
+
+    turns = np.radians(np.arange(-20.0, 20.5, 1.0))
+    mid = len(turns) // 2
+    v = 1000e-6 + 30e-6 * np.abs(np.degrees(turns))  # traced views with a sharp curve: 200-330 um at 5 deg
+    assert _sharp_dip(turns, v, mid) and _sharp_dip(turns, np.roll(v, 4), mid + 4)
+    broad = 1000e-6 + 2e-6 * np.abs(np.degrees(turns))  # within 30 um over +-15 deg
+    assert not _sharp_dip(turns, broad, mid)
+    jagged = 600e-6 + 80e-6 * (np.arange(len(turns)) % 2)
+    jagged[mid] = 560e-6
+    assert not _sharp_dip(turns, jagged, mid)
+    slope = 1000e-6 + 30e-6 * np.degrees(turns)
+    assert not _sharp_dip(turns, slope, 0)
+
+
 def test_a_scan_answers_only_for_a_clear_dip():
     """_clear_dip: a sharp dip is taken even beside a far basin at the scan's end (the pear over
     the hole, traced); a broad valley, a dip no deeper than the held turn, an equal dip nearer the
@@ -526,6 +544,7 @@ def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():
         turned = np.degrees(tr.rescan_own_turn(peg.name))
         assert -6.5 < turned < -3.5, turned
         assert yaw_off() < 1.5
+        assert tr.last_own_turn_sure  # a clear dip taken: pinned down
     finally:
         wc.close()
     round_peg, round_hole = workcell_models("small_circle")

@@ -307,6 +307,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         T_flange_peg_held = T_flange_peg
         plan_around_held_peg(T_flange_peg)
         _rescan_own_turn(tracker, peg.peg_name, clock)  # the closing fingers may have turned it
+        _look_for_own_turn(ctx, tracker, peg.peg_name, config.own_turn_views_deg)
         # Match the hole's yaw now, high above everything, while the peg is upright: the hand
         # cannot turn it about the vertical, and a large wrist turn later would sweep it around.
         log.phase("align_yaw", clock.now())
@@ -665,6 +666,32 @@ def _rescan_own_turn(tracker: PoseTracker, name: str, clock: Clock) -> float:
         return 0.0
     clock.sleep(RESCAN_STILL_S)
     return tracker.rescan_own_turn(name)
+
+
+def _look_for_own_turn(ctx: ServoContext, tracker: PoseTracker, name: str, views_deg: tuple[float, ...]) -> None:
+    """Where the held peg's own-turn scan (just made, with the hand where it is) did not pin the
+    turn down (last_own_turn_sure), turn the wrist to each of views_deg in turn (deg about the
+    vertical, from where it is) and scan again there, until one does; then turn back. The view
+    decides how well the depth fixes a near-round outline's yaw: traced, learned pear seeds 9 and
+    10 held 4.5 and 4.2 deg off, with flat scan curves where they hung, and sharp ones 60 deg of
+    wrist away either way (the scans there took -2 and -4 deg: 0.8 and 0.6 deg off after)."""
+    applies = getattr(tracker, "own_turn_scan_applies", None)
+    if not views_deg or applies is None or not applies(name) or tracker.last_own_turn_sure:
+        return
+    T0 = ctx.arm.T_cmd()
+    for view in views_deg:
+        T = T0.copy()
+        T[:3, :3] = rot_z(np.radians(view))[:3, :3] @ T0[:3, :3]
+        try:
+            ctx.arm.move_to(T, duration_s=max(0.5, np.radians(abs(view)) / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
+        except IKError:
+            continue  # the wrist cannot turn that far: the next view
+        ctx.log.arm_steps += 1
+        _rescan_own_turn(tracker, name, ctx.clock)
+        if tracker.last_own_turn_sure:
+            break
+    turned = float(np.arccos(np.clip((np.trace(T0[:3, :3].T @ ctx.arm.T_cmd()[:3, :3]) - 1) / 2, -1, 1)))
+    ctx.arm.move_to(T0, duration_s=max(0.5, turned / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
 
 
 def _redetect(tracker: PoseTracker, names: list[str]) -> dict[str, bool]:

@@ -163,6 +163,10 @@ class LearnedTracker(Tracker):
         self.net = load_network(path)
         self.rotation_net = None if rotation_weights is None else load_network(rotation_weights)
         self.last_own_turn_scan: tuple[NDArray, NDArray] | None = None  # (turns rad, residuals m)
+        # Whether the last rescan_own_turn pinned the turn down: a clear dip taken, or a sharp one
+        # within a step of the held turn (which then stands). A broad or jagged curve is not: the
+        # view there hardly fixes the turn (see OWN_TURN_VIEWS in tightfit.control.insert).
+        self.last_own_turn_sure = False
         self.iterations = iterations
         self.icp_polish = icp_polish
         self.network_rotation = network_rotation
@@ -286,6 +290,7 @@ class LearnedTracker(Tracker):
         """Scan the held object's turn about its own axis on the newest frame (see SCAN_SPAN_RAD)
         and take the best turn where the depth shows a clear dip: the turn applied (rad; 0 where
         none). Call it with the object still: the scan is one frame's."""
+        self.last_own_turn_sure = False
         if not self.own_turn_scan_applies(name):
             return 0.0
         m, K, s = self.models[name], self.camera.intrinsics, self._state[name]
@@ -305,6 +310,9 @@ class LearnedTracker(Tracker):
         r = np.asarray(residuals)
         self.last_own_turn_scan = (turns, r)  # kept for diagnosis: the residual over the scan
         k = _clear_dip(turns, r)
+        best, held = int(np.argmin(r)), len(r) // 2
+        self.last_own_turn_sure = k is not None or (abs(best - held) <= 1 and bool(np.isfinite(r[best]))
+                                                    and _sharp_dip(turns, r, best))
         if k is None:
             return 0.0
         s.T_cam_obj = poses[k]
@@ -358,19 +366,34 @@ def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     k, k0 = int(np.argmin(r)), len(r) // 2
     if k == k0 or not np.isfinite(r[k]) or r[k0] - r[k] < SCAN_GAIN_M:
         return None
+    if not _sharp_dip(turns, r, k):
+        return None
+    near, (lo, hi) = r <= r[k] + SCAN_NEAR_M, _near_run(r, k)
+    elsewhere = np.flatnonzero(near)
+    elsewhere = elsewhere[(elsewhere < lo) | (elsewhere > hi)]
+    if any(abs(turns[j]) < abs(turns[k]) and _stands_out(r, int(j)) for j in elsewhere):
+        return None
+    return k
+
+
+def _near_run(r: NDArray, k: int) -> tuple[int, int]:
+    """The first and last index of the run of candidates around k within SCAN_NEAR_M of r[k]."""
     near = r <= r[k] + SCAN_NEAR_M
     lo, hi = k, k
     while lo > 0 and near[lo - 1]:
         lo -= 1
     while hi < len(r) - 1 and near[hi + 1]:
         hi += 1
+    return lo, hi
+
+
+def _sharp_dip(turns: NDArray, r: NDArray, k: int) -> bool:
+    """Whether candidate k of a scan is a sharp dip: its run within SCAN_NEAR_M spans at most
+    SCAN_SHARP_RAD, away from the scan's ends, and it stands out of the curve's roughness."""
+    lo, hi = _near_run(r, k)
     if lo == 0 or hi == len(r) - 1 or turns[hi] - turns[lo] > SCAN_SHARP_RAD + 1e-9:
-        return None
-    elsewhere = np.flatnonzero(near)
-    elsewhere = elsewhere[(elsewhere < lo) | (elsewhere > hi)]
-    if any(abs(turns[j]) < abs(turns[k]) and _stands_out(r, int(j)) for j in elsewhere):
-        return None
-    return k if _stands_out(r, k) else None
+        return False
+    return _stands_out(r, k)
 
 
 def _stands_out(r: NDArray, k: int) -> bool:

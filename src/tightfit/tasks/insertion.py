@@ -63,6 +63,10 @@ class InsertionConfig:
     # A tracker that holds a held peg's poorly seen yaw (the learned one: pear, hexagon) rescans
     # it after this long of pushing on the rim without going in (spiral_insertion's rescan).
     spiral_rescan_every_s: float = 8.0
+    # Where that tracker's scan of a held peg's own turn after the lift pins nothing down, the wrist
+    # turns the peg to these views (deg about the vertical, from the lift's) and it scans there
+    # (insert's _look_for_own_turn; (): never; see default_config for the pear).
+    own_turn_views_deg: tuple[float, ...] = ()
     # A peg in the hole that goes no deeper has its yaw target wiggled by this much (spiral_insertion's
     # jam_wiggle; 0: off; see default_config for the pear)
     spiral_jam_wiggle_rad: float = 0.0
@@ -153,8 +157,11 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
         # 0-9 7/10 -> 10/10 (seed 10 had sat 6 mm in for 90 s, 0.4-0.7 deg off, read 0.2). Only here:
         # the tracker sees the other outlines' yaw (0.07 deg), and with it for every outline learned
         # triangle 4 and rectangle 7 timed out, which insert without (198.8 and 225.5 s).
+        # Where the scan after the lift pins its yaw down nowhere, it is looked at from 60 deg of
+        # wrist either way (learned seeds 9-11 held 4.2-7.6 deg off; see insert's _look_for_own_turn).
         return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0), spiral_max_yaw_turn_rad=np.radians(10.0),
-                               spiral_hover_yaw_rad=float("inf"), spiral_jam_wiggle_rad=float(np.radians(0.6)))
+                               spiral_hover_yaw_rad=float("inf"), spiral_jam_wiggle_rad=float(np.radians(0.6)),
+                               own_turn_views_deg=(60.0, -60.0))
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
