@@ -399,6 +399,30 @@ def test_initial_pose_on_the_table_within_5mm_5deg():
         wc.close()
 
 
+def test_initial_pose_near_a_point_looks_only_there():
+    """near: a re-detection where the hand has just let go fits the peg only to what lies within
+    the radius (traced: a fit 0.40 m from the hand, on something else, sent the arm after it);
+    around the peg it is found as without, around an empty spot of the table it is not."""
+    from tightfit.perception.init_pose import InitialPoseEstimator
+    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="triangle", seed=5))
+    try:
+        peg, hole = workcell_models("triangle")
+        cam, gt = wc.camera, wc.ground_truth()
+        p_peg, p_hole = gt.T_world_peg()[:3, 3], gt.T_world_hole()[:3, 3]
+        est = InitialPoseEstimator([peg, hole])
+        there = est.estimate(cam.latest_frame(), cam.intrinsics, cam.T_world_cam, near={peg.name: (p_peg + [0.03, 0, 0], 0.1)})
+        assert there[peg.name].success and np.linalg.norm(there[peg.name].T_world_obj[:3, 3] - p_peg) < 0.005
+        assert there[hole.name].success  # the bound is the peg's only
+        away = p_peg + 0.25 * (p_peg - p_hole) / np.linalg.norm(p_peg - p_hole)  # beyond the peg, from the hole
+        elsewhere = est.estimate(cam.latest_frame(), cam.intrinsics, cam.T_world_cam, near={peg.name: (away, 0.1)})
+        assert not elsewhere[peg.name].success
+    finally:
+        wc.close()
+
+
 def test_initial_pose_does_not_find_a_peg_held_above_the_table():
     """An object on the table rests on it: the peg lifted 6 cm in the hand (or the fingers left
     above a peg) is not a peg found on the table, while the hole standing there still is."""

@@ -71,16 +71,23 @@ class _LosesThePegOnce(OracleTracker):
             poses[name] = dataclasses.replace(poses[name], lost=True, confidence=0.0)
         return poses
 
-    def reinitialize(self, names=None, estimator=None):
+    def reinitialize(self, names=None, estimator=None, near=None):
         self.redetected += self.clock.now() > self.lost_from_s
+        self.asked_near = getattr(self, "asked_near", []) + [(near, self._gt.T_world_peg()[:3, 3])]
         return super().reinitialize(names, estimator)
 
 
 def test_a_peg_lost_in_the_closing_fingers_is_put_down_and_detected_again() -> None:
+    from tightfit.control.insert import LET_GO_NEAR_M
+
     made = []
     r = run_trial("large_circle", seed=0, tracker="oracle",
                   tracker_factory=lambda wc: made.append(_LosesThePegOnce(wc)) or made[0])
     assert made[0].redetected >= 1
+    # let go of, it is looked for only near the hand, and the hand is over it
+    near, p_peg = next((near, p) for near, p in made[0].asked_near if near is not None)
+    point, radius = near["large_circle"]
+    assert radius == LET_GO_NEAR_M and np.hypot(*(point - p_peg)[:2]) < 0.03
     assert "align_yaw" in [name for name, _ in r.phases]  # the grasp went on after the loss
     assert not r.reason.startswith("tracker_lost")
 
@@ -114,7 +121,7 @@ class _LosesThePegInTheLift(_LosesThePegOnce):
         if T_world_carrier is not None and self.lost_from_s == float("inf"):  # the first carry only
             self.lost_from_s = self.clock.now()
 
-    def reinitialize(self, names=None, estimator=None):
+    def reinitialize(self, names=None, estimator=None, near=None):
         if self.clock.now() > self.lost_from_s and self.truth is None:
             self.truth = self._gt.T_world_peg()  # where the set-down left it
         return super().reinitialize(names, estimator)
@@ -208,7 +215,7 @@ class _ReadsTheFirstCheckLiftAside(OracleTracker):
             poses[name] = dataclasses.replace(poses[name], T_world_obj=T)
         return poses
 
-    def reinitialize(self, names=None, estimator=None):
+    def reinitialize(self, names=None, estimator=None, near=None):
         self.aside = False if self.aside else self.aside
         return super().reinitialize(names, estimator)
 

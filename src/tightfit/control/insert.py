@@ -82,6 +82,10 @@ RELIEF_STEP_M = 0.00025  # a jammed upright rotation eases its push into the hol
 ALIGN_YAW_RATE_RAD_S = np.radians(60.0)
 RESCAN_STILL_S = 0.3  # the hand holds still this long before a tracker rescans a held peg's own turn
 MAX_GRASPABLE_TILT_DEG = 30.0  # choice: a peg tilted more than this on the table lies on its side
+# A peg the hand has just let go of is looked for only this near the hand (in the table plane): the
+# estimator once fitted it to something 0.40 m away while the rising hand still hid it, and the
+# re-grasp's correction asked the arm for that 40 cm (traced, learned rectangle seed 10: "unreachable").
+LET_GO_NEAR_M = 0.10
 STILL_M, STILL_S = 0.002, 0.5  # a peg not re-detected is taken where tracked if it moves less than this over this
 
 
@@ -212,7 +216,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
             log.hand_actions += 1
             cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
-            return _redetect(tracker, [peg.peg_name])[peg.peg_name]
+            near = {peg.peg_name: (flange_seen()[:3, 3], LET_GO_NEAR_M)}
+            return _redetect(tracker, [peg.peg_name], near=near)[peg.peg_name]
 
         table_z = lowest_corner_z(T_peg_table)  # the table under the peg, as it stood there
         approach_and_close(T_peg_table)
@@ -694,13 +699,13 @@ def _look_for_own_turn(ctx: ServoContext, tracker: PoseTracker, name: str, views
     ctx.arm.move_to(T0, duration_s=max(0.5, turned / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
 
 
-def _redetect(tracker: PoseTracker, names: list[str]) -> dict[str, bool]:
+def _redetect(tracker: PoseTracker, names: list[str], near: dict | None = None) -> dict[str, bool]:
     """Detect the named objects afresh where they stand (a tracker without re-detection keeps
-    its state): whether each was found."""
+    its state), each within near's radius of its point if given: whether each was found."""
     reinitialize = getattr(tracker, "reinitialize", None)
     if reinitialize is None:
         return {n: True for n in names}
-    found = reinitialize(names)
+    found = reinitialize(names, near=near)
     return {n: bool(found.get(n, False)) for n in names}
 
 

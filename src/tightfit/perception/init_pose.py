@@ -80,8 +80,12 @@ class InitialPoseEstimator:
             pts, normals = m.sample_surface(6000, np.random.default_rng([config.seed, 1]))
             self._exposed_clouds[m.name] = to_o3d(pts, normals).voxel_down_sample(config.voxel_m)
 
-    def estimate(self, frame: RGBDFrame, K: CameraIntrinsics, T_world_cam: NDArray) -> dict[str, InitResult]:
-        """World poses of the models found in this frame (success=False where none fits)."""
+    def estimate(self, frame: RGBDFrame, K: CameraIntrinsics, T_world_cam: NDArray,
+                 near: dict[str, tuple[NDArray, float]] | None = None) -> dict[str, InitResult]:
+        """World poses of the models found in this frame (success=False where none fits).
+        near: per model name, (a world point, a radius m): that model is fitted only to clusters
+        whose centre lies within the radius of the point in the table plane (a caller that knows
+        where an object must be: the hand has just let go of it)."""
         o3d = open3d()
         cfg = self.config
         pts_cam = backproject(frame.depth_m, K, cfg.stride)
@@ -122,6 +126,12 @@ class InitialPoseEstimator:
                 T, fit, rmse, lowest, score = self._fit(m, cl, n, d0, see_through, cl.mean(axis=0) - T_world_cam[:3, 3])
                 if lowest > cfg.max_float_m:
                     continue
+                if near and m.name in near:
+                    # Judged after the fit, not before: skipping it would shift the random stream
+                    # of the fits after it, and every other result with it.
+                    off = cl.mean(axis=0) - np.asarray(near[m.name][0], dtype=float)
+                    if np.linalg.norm(off - (off @ n) * n) > near[m.name][1]:
+                        continue  # not where the object must be
                 fits.append((score, m.name, ci, T, fit, rmse))
         fits.sort(key=lambda f: -f[0])
         out, used = {}, set()

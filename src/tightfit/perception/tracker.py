@@ -90,8 +90,10 @@ class Tracker(ABC):
             self._state[name] = _TrackState(T_cam_obj=self._T_cam_world @ T)
         self._on_initialized(list(T_world_objs))
 
-    def reinitialize(self, names: list[str] | None = None, estimator=None) -> dict[str, bool]:
-        """Re-detect objects (default: the lost ones) with an InitialPoseEstimator on a new frame.
+    def reinitialize(self, names: list[str] | None = None, estimator=None,
+                     near: dict[str, tuple] | None = None) -> dict[str, bool]:
+        """Re-detect objects (default: the lost ones) with an InitialPoseEstimator on a new frame;
+        near: per name, (world point, radius m) it must lie within (InitialPoseEstimator.estimate).
 
         Returns, per object, whether it was found again.
         """
@@ -101,7 +103,7 @@ class Tracker(ABC):
         if not names:
             return {}
         estimator = estimator or InitialPoseEstimator([self.models[n] for n in names])
-        found = estimator.estimate(self.camera.latest_frame(), self.camera.intrinsics, self.T_world_cam)
+        found = estimator.estimate(self.camera.latest_frame(), self.camera.intrinsics, self.T_world_cam, near=near)
         ok = {n: (n in found and found[n].success) for n in names}
         self.initialize({n: found[n].T_world_obj for n in names if ok[n]})
         return ok

@@ -32,7 +32,7 @@ class OracleTracker(Tracker):
         rate = self.camera.frame_rate_hz
         return RGBDFrame(rgb=None, depth_m=None, time_s=math.floor(self.clock.now() * rate + 1e-6) / rate)
 
-    def reinitialize(self, names=None, estimator=None) -> dict[str, bool]:
+    def reinitialize(self, names=None, estimator=None, near=None) -> dict[str, bool]:
         """Ground truth is never lost: there is nothing to detect again."""
         return {n: True for n in (names or [])}
 
