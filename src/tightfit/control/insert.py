@@ -681,8 +681,8 @@ def _look_for_own_turn(ctx: ServoContext, tracker: PoseTracker, name: str, views
     10 held 4.5 and 4.2 deg off, with flat scan curves where they hung, and sharp ones 60 deg of
     wrist away either way (the scans there took -2 and -4 deg: 0.8 and 0.6 deg off after)."""
     applies = getattr(tracker, "own_turn_scan_applies", None)
-    if not views_deg or applies is None or not applies(name) or tracker.last_own_turn_sure:
-        return
+    if not views_deg or applies is None or not applies(name) or getattr(tracker, "last_own_turn_sure", True):
+        return  # nothing to look for, or no way to tell
     T0 = ctx.arm.T_cmd()
     for view in views_deg:
         T = T0.copy()
@@ -693,7 +693,7 @@ def _look_for_own_turn(ctx: ServoContext, tracker: PoseTracker, name: str, views
             continue  # the wrist cannot turn that far: the next view
         ctx.log.arm_steps += 1
         _rescan_own_turn(tracker, name, ctx.clock)
-        if tracker.last_own_turn_sure:
+        if getattr(tracker, "last_own_turn_sure", True):
             break
     turned = float(np.arccos(np.clip((np.trace(T0[:3, :3].T @ ctx.arm.T_cmd()[:3, :3]) - 1) / 2, -1, 1)))
     ctx.arm.move_to(T0, duration_s=max(0.5, turned / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
