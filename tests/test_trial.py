@@ -216,7 +216,8 @@ class _ReadsTheFirstCheckLiftAside(OracleTracker):
         return poses
 
     def reinitialize(self, names=None, estimator=None, near=None):
-        self.aside = False if self.aside else self.aside
+        if self.aside:
+            self.aside = False  # detected afresh: reads true from here on
         return super().reinitialize(names, estimator)
 
 

@@ -36,7 +36,7 @@ from tightfit.geometry.insertion import (
     yaw_error_rad,
 )
 from tightfit.geometry.profiles import Profile
-from tightfit.perception.se3 import so3_exp
+from tightfit.perception.se3 import rotation_angle_rad, so3_exp
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
 from tightfit.robot.wam import IKError, rot_z
@@ -551,7 +551,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             T_last = None if last is None else np.linalg.inv(flange_seen()) @ last.T_world_obj
             if T_last is not None and _plausible_hang(T_last, peg.height_m):
                 T_fp = T_last
-                let_go = f"unseen in the hand, last seen {_tilt_deg(flange_seen() @ T_fp):.0f} deg from upright"
+                let_go = f"unseen in the hand, last seen {_tilt_deg(last.T_world_obj):.0f} deg from upright"
         if held and isinstance(err, (PegDropped, TrackerLost)):
             tracker.carry(peg.peg_name, None)  # not in the hand (or not seen there): free
             held = False
@@ -695,7 +695,7 @@ def _look_for_own_turn(ctx: ServoContext, tracker: PoseTracker, name: str, views
         _rescan_own_turn(tracker, name, ctx.clock)
         if getattr(tracker, "last_own_turn_sure", True):
             break
-    turned = float(np.arccos(np.clip((np.trace(T0[:3, :3].T @ ctx.arm.T_cmd()[:3, :3]) - 1) / 2, -1, 1)))
+    turned = rotation_angle_rad(T0[:3, :3], ctx.arm.T_cmd()[:3, :3])
     ctx.arm.move_to(T0, duration_s=max(0.5, turned / ALIGN_YAW_RATE_RAD_S), settle_s=0.3)
 
 

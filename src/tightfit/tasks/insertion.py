@@ -121,9 +121,9 @@ class InsertionConfig:
     spiral_upright_inside_above_rad: float = float("inf")
     # The spiral ends (GraspSlipped, or PegDropped once out of the fingers) where the tracked peg, at
     # the fingers' height, moves in the hand by more than spiral_left_hand_m in each of 3 windows of
-    # spiral_left_hand_s in a row: the hand goes on without it. Held, a peg moves 1-4 mm in the hand per 2 s of spiral, or jumps once
-    # (oracle rectangle seed 0: 20 mm, then held); left on the hole's top face, learned rectangle
-    # seed 6 drifted 4-16 mm per 2 s, for 80 s (traced).
+    # spiral_left_hand_s in a row: the hand goes on without it. Held, a peg moves 1-4 mm in the hand
+    # per 2 s of spiral, or jumps once (oracle rectangle seed 0: 20 mm, then held); left on the
+    # hole's top face, learned rectangle seed 6 drifted 4-16 mm per 2 s, for 80 s (traced).
     spiral_left_hand_m: float = 0.004
     spiral_left_hand_s: float = 2.0
     seated_tol_m: float = 0.001
