@@ -426,6 +426,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   jam_wiggle_after_s=config.spiral_jam_wiggle_after_s,
                                   jam_wiggle_period_s=config.spiral_jam_wiggle_period_s,
                                   jam_wiggle_growth_rad_s=config.spiral_jam_wiggle_growth_rad_s,
+                                  fade_inside_m=config.spiral_fade_inside_m,
                                   jam_wiggle_max_rad=config.spiral_jam_wiggle_max_rad,
                                   coarse_xy_m=config.spiral_coarse_hover_xy_m,
                                   max_coarse_hover_s=config.spiral_max_coarse_hover_s,

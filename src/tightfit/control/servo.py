@@ -221,7 +221,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      max_coarse_hover_s: float = float("inf"), seated_sure_m: float = float("inf"),
                      seated_still_s: float = 1.0, seated_max_extra_s: float = 3.0,
                      grip_point_peg: NDArray | None = None, left_hand_m: float = float("inf"),
-                     left_hand_s: float = 2.0, left_hand_windows: int = 3) -> bool:
+                     left_hand_s: float = 2.0, left_hand_windows: int = 3,
+                     fade_inside_m: float = float("inf")) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -465,6 +466,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         t = ctx.clock.now() - t0
         phase = 2 * np.pi * t / period_s
         amp = amplitude_rad * min(1.0, t / period_s)  # grow the spiral out from the centre
+        # In the hole the walls align the peg: the spiral fades out over the first fade_inside_m.
+        amp *= float(np.clip(1.0 - (ctx.hole_depth_m - depth) / fade_inside_m, 0.0, 1.0))
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)

@@ -49,6 +49,7 @@ class InsertionConfig:
     rotation_max_ease_m: float = 0.002  # a jammed upright rotation rises at most this far to free it
     spiral_amplitude_rad: float = 0.01  # tendon pattern amplitude (about 1.5 deg of object roll)
     spiral_period_s: float = 2.0
+    spiral_fade_inside_m: float = float("inf")  # the spiral fades out over this much of the way in (inf: off)
     spiral_descend_m_s: float = 0.004
     spiral_timeout_s: float = 120.0  # with back-outs a jammed peg gets retries (60 s: 3 fewer of 9 failures seated)
     # Keep matching the hole's yaw with the arm during the spiral (outlines that fit at any yaw,
