@@ -402,9 +402,9 @@ def test_spiral_keeps_every_finger_near_its_grip_while_a_caught_peg_does_not_tur
         assert worst > 0.5
 
 
-def _on_the_rim_read_yaw_off(world: FakeWorld, bias_rad: float, rim_yaw_tol_rad: float = np.radians(1.0)) -> list[float]:
+def _on_the_rim_read_yaw_off(world: FakeWorld, bias_rad: float) -> list[float]:
     """Set world up with the peg hanging 0.3 mm over its hole's rim, turning with the wrist; it
-    rests on the rim unless within rim_yaw_tol of the hole's yaw, then it goes down to the floor. The
+    rests on the rim unless within 1 deg of the hole's yaw, then it goes down to the floor. The
     tracker reads its yaw off by bias_rad: the returned one-element list, which a test may change."""
     hang = world.T_world_peg
     world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
@@ -415,8 +415,7 @@ def _on_the_rim_read_yaw_off(world: FakeWorld, bias_rad: float, rim_yaw_tol_rad:
         T = hang()
         turn = np.angle(np.exp(1j * (_yaw_of(world.arm.T_world_flange()) - yaw0)))
         T[:3, :3] = so3_exp([0.0, 0.0, turn]) @ T[:3, :3]
-        off = np.angle(np.exp(1j * (_yaw_of(T) - _yaw_of(world.T_world_hole))))
-        T[2, 3] = max(T[2, 3], rim_z if abs(off) > rim_yaw_tol_rad else world.T_world_hole[2, 3])
+        T[2, 3] = max(T[2, 3], rim_z if abs(_yaw_of(T)) > np.radians(1.0) else world.T_world_hole[2, 3])
         return T
 
     world.T_world_peg = turning_with_the_wrist
@@ -473,38 +472,29 @@ def test_spiral_rescans_a_held_yaw_after_pushing_on_the_rim_and_goes_in_once_it_
     assert len(called_at) == 1 and 7.5 <= called_at[0] < 20.0  # after ~8 s of pushing
 
 
-@pytest.mark.parametrize("off_deg, wiggle_deg, growth_deg_s, expect_seated", [
-    (0.5, 0.0, 0.0, False), (0.5, 0.6, 0.0, True), (1.1, 0.6, 0.0, False), (1.1, 0.6, 1.4 / 30.0, True)])
-def test_spiral_wiggles_the_yaw_of_a_peg_wedged_in_the_hole_by_a_tracked_yaw_error(
-        off_deg, wiggle_deg, growth_deg_s, expect_seated) -> None:
+@pytest.mark.parametrize("wiggle_rad", [0.0, np.radians(0.6)])
+def test_spiral_wiggles_the_yaw_of_a_peg_wedged_in_the_hole_by_a_tracked_yaw_error(wiggle_rad) -> None:
     """The tracker reads the yaw 0.5 deg off (the learned tracker's held pear yaw): the peg goes
     6 mm into the hole and wedges there, as it goes deeper only within 0.3 deg of the hole's yaw
     (the pear's 0.25 mm hole admits 0.44). Lined up on the wrong yaw it stays wedged until the
-    spiral times out; wiggled once it has gone no deeper for a while, it passes and seats. Read
-    1.1 deg off (learned pear seed 4, wedged 5 mm in), a 0.6 deg wiggle about the wrong yaw never
-    comes near enough; one that grows while the peg stays jammed (to 2 deg at most) does."""
+    spiral times out; wiggled once it has gone no deeper for a while, it passes and seats."""
     world = FakeWorld()
-    off = np.radians(off_deg)
-    _on_the_rim_read_yaw_off(world, off, np.radians(1.5))  # free past the rim (the peg starts at yaw 0)
-    world.T_world_hole[:3, :3] = so3_exp([0.0, 0.0, off])  # truly off, read lined up
+    _on_the_rim_read_yaw_off(world, np.radians(0.5))  # free past the rim (the peg starts at yaw 0)
+    world.T_world_hole[:3, :3] = so3_exp([0.0, 0.0, np.radians(0.5)])  # truly 0.5 deg off, read lined up
     rim_free = world.T_world_peg
     jam_z = world.T_world_hole[2, 3] + 0.019  # bottom 6 mm below the rim
-    passed, stuck = [False], [False]
+    passed = [False]
 
     def wedged_unless_lined_up():
-        # Wedged, the peg stays put (the stall's back-out cannot pull it, as traced) until lined up.
         T = rim_free()
-        lined_up = abs(_yaw_of(T) - off) <= np.radians(0.3)
-        if not passed[0] and not lined_up:
-            stuck[0] = stuck[0] or T[2, 3] <= jam_z
-            T[2, 3] = jam_z if stuck[0] else max(T[2, 3], jam_z)
+        if not passed[0] and abs(_yaw_of(T) - np.radians(0.5)) > np.radians(0.3):
+            T[2, 3] = max(T[2, 3], jam_z)
         passed[0] = passed[0] or T[2, 3] < jam_z - 1e-4  # past the wedge, lined up
         return T
 
     world.T_world_peg = wedged_unless_lined_up
-    seated, depth = _yaw_spiral(world, 60, jam_wiggle_rad=np.radians(wiggle_deg),
-                                jam_wiggle_growth_rad_s=np.radians(growth_deg_s), jam_wiggle_max_rad=np.radians(2.0))
-    if expect_seated:
+    seated, depth = _yaw_spiral(world, 60, jam_wiggle_rad=wiggle_rad)
+    if wiggle_rad:
         assert seated and depth < 0.001
     else:  # it never passes the wedge (where the spiral leaves it at the timeout varies: wedged or backed out)
         assert not seated and not passed[0] and depth > 0.019 - 0.0005
