@@ -216,8 +216,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      max_grip_offset_rad: float = float("inf"), hover_yaw_rad: float = float("inf"),
                      rescan: Callable[[], float] | None = None, rescan_every_s: float = 8.0,
                      jam_wiggle_rad: float = 0.0, jam_wiggle_after_s: float = 3.0,
-                     jam_wiggle_period_s: float = 3.0, jam_wiggle_growth_rad_s: float = 0.0,
-                     jam_wiggle_max_rad: float = float("inf"), coarse_xy_m: float = float("inf"),
+                     jam_wiggle_period_s: float = 3.0, coarse_xy_m: float = float("inf"),
                      max_coarse_hover_s: float = float("inf"), seated_sure_m: float = float("inf"),
                      seated_still_s: float = 1.0, seated_max_extra_s: float = 3.0,
                      grip_point_peg: NDArray | None = None, left_hand_m: float = float("inf"),
@@ -273,11 +272,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     jam_wiggle_period_s) until it goes deeper again: a tracker's few tenths of a degree of yaw
     error are as much as a tight outline's hole allows (the pear's 0.25 mm hole admits 0.44 deg),
     and the yaw servo holds the peg at that error, wedged (traced, learned pear seed 10: 90 s at
-    6 mm deep, 0.4-0.7 deg off, read 0.2). Only with yaw_error. The swing grows by
-    jam_wiggle_growth_rad_s for each second the peg stays jammed, up to jam_wiggle_max_rad: a
-    tracker that reads the held yaw a degree off swings it only about the wrong yaw (traced,
-    learned pear seed 4: 60 s at 5 mm deep, wedged 0.7 deg off, read +0.4, while a 0.6 deg
-    swing never turned it).
+    6 mm deep, 0.4-0.7 deg off, read 0.2). Only with yaw_error.
     coarse_xy_m: a peg on the rim read off the axis by more than this hovers (and is centred) even
     once max_hover_s is spent, on a max_coarse_hover_s budget of its own: the budget is there for
     a tracker that cannot resolve hover_xy, not for one that reads the peg clearly off (traced,
@@ -474,8 +469,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             swing = yaw_swing(pushed_s)  # this action's swing (pushed_s has moved on since the hover read it)
             jammed_s = now - t_deeper - jam_wiggle_after_s
             if entered and jammed_s > 0.0:
-                wiggle = min(jam_wiggle_max_rad, jam_wiggle_rad + jam_wiggle_growth_rad_s * jammed_s)
-                swing += wiggle * np.sin(2 * np.pi * jammed_s / jam_wiggle_period_s)
+                swing += jam_wiggle_rad * np.sin(2 * np.pi * jammed_s / jam_wiggle_period_s)
             yaw_step = float(np.clip(-yaw_gain * (yaw_error(T_peg, T_hole) - swing), -max_yaw_step_rad, max_yaw_step_rad))
             # A peg that slips in the fingers does not follow the wrist: bound the total turn so
             # the servo cannot wind the wrist into its joint limit.

@@ -73,8 +73,6 @@ class InsertionConfig:
     spiral_jam_wiggle_rad: float = 0.0
     spiral_jam_wiggle_after_s: float = 3.0  # ...once it has gone no deeper for this long
     spiral_jam_wiggle_period_s: float = 3.0
-    spiral_jam_wiggle_growth_rad_s: float = 0.0  # ...and grows this much a second while it stays jammed
-    spiral_jam_wiggle_max_rad: float = float("inf")  # ...up to this
     spiral_hover_xy_m: float = 0.0001  # on the rim and off by more than this: hover, centre, then push
     # On the rim and read off by more than this: hover even once spiral_max_hover_s is spent, for
     # up to spiral_max_coarse_hover_s more (spiral_insertion's coarse_xy_m; inf: off, the default).
@@ -164,8 +162,6 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
         # wrist either way (learned seeds 9-11 held 4.2-7.6 deg off; see insert's _look_for_own_turn).
         return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0), spiral_max_yaw_turn_rad=np.radians(10.0),
                                spiral_hover_yaw_rad=float("inf"), spiral_jam_wiggle_rad=float(np.radians(0.6)),
-                               spiral_jam_wiggle_growth_rad_s=float(np.radians(1.4 / 30.0)),
-                               spiral_jam_wiggle_max_rad=float(np.radians(2.0)),
                                own_turn_views_deg=(60.0, -60.0))
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
