@@ -282,6 +282,43 @@ def test_spiral_stops_when_seated_and_times_out_otherwise() -> None:
     assert world.clock.now() >= 2.0
 
 
+@pytest.mark.parametrize("fade_inside_m", [np.inf, 0.005])
+def test_spiral_fades_out_in_the_hole_where_its_roll_would_wedge_the_peg(fade_inside_m) -> None:
+    """The peg goes down freely into the hole, but more than 10 mm in it wedges while tilted past
+    0.6 deg (what 0.25 mm of clearance admits over that length): the hand's spiral, rolling it by up
+    to a degree, keeps it wedged there until the timeout (traced, learned small circle seed 0:
+    6-19 mm in for 250 s). Faded out over the first 5 mm in, the walls hold it upright and it seats."""
+    world = FakeWorld()
+    hang = world.T_world_peg
+    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+    wedge_z = world.T_world_hole[2, 3] + 0.015  # bottom 10 mm below the rim
+    stuck = [None]
+    tilts = []
+
+    def wedged_while_tilted_deep_in():
+        T = hang()
+        tilt = np.arccos(np.clip(T[2, 2], -1.0, 1.0))
+        tilts.append(tilt)
+        if T[2, 3] < wedge_z and tilt > np.radians(0.6):
+            stuck[0] = T[2, 3] if stuck[0] is None else stuck[0]
+        elif tilt <= np.radians(0.6):
+            stuck[0] = None
+        if stuck[0] is not None:
+            T[2, 3] = max(T[2, 3], stuck[0])
+        return T
+
+    world.T_world_peg = wedged_while_tilted_deep_in
+    # (this fake hand rolls the peg about a quarter of the real one's per radian of tendon)
+    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=30, amplitude_rad=0.04, period_s=2, descend_m_s=0.004,
+                              fade_inside_m=fade_inside_m)
+    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
+    assert max(tilts) > np.radians(0.8)  # the spiral does roll the peg (on the rim)
+    if np.isinf(fade_inside_m):
+        assert not seated and depth > 0.005
+    else:
+        assert seated and depth < 0.001
+
+
 @pytest.mark.parametrize("max_hover_s", [np.inf, 1.0])
 def test_spiral_hovers_over_a_noisy_reading_only_for_max_hover_s(max_hover_s) -> None:
     world = FakeWorld()

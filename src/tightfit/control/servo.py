@@ -289,6 +289,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     while the centring steps took the hand 35 cm away from it over 80 s, until the timeout). A
     single jump in the fingers is no such drift (oracle rectangle seed 0: 20 mm in a second, then
     held there, and inserted).
+    fade_inside_m: the hand's spiral fades out linearly over the first fade_inside_m of the way
+    into the hole (tracked), and is off deeper in: there the walls align the peg, and the spiral's
+    roll of a degree or so wedges it, more than 0.25 mm of clearance admits over a deep engagement
+    (traced, learned small circle seed 0: 6-19 mm in for 250 s, until the timeout).
     """
     def yaw_swing(pushed_s: float) -> float:
         # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
