@@ -54,8 +54,9 @@ class InsertionConfig:
     # others), 5 mm against none: small circle 0 timeout -> 194.6 s, rectangle 2 179.1 -> 120.3, triangle
     # 9 150.7 -> 137.4, small circle 3 104.9 -> 87.4, large circle 2 95.1 -> 77.1, triangle 0 83.2 -> 71.0,
     # large circle 0 46.6 -> 45.4, rectangle 5 82.0 -> 84.4, small circle 1 44.9 -> 54.7; rectangle 7
-    # timed out both ways.
-    spiral_fade_inside_m: float = 0.005
+    # timed out both ways. But in the benchmark at e487d65 (every trial, 5 mm), learned 60 and oracle 84
+    # against 52b841f's rows, it lost more than it won (see README): off.
+    spiral_fade_inside_m: float = float("inf")
     spiral_descend_m_s: float = 0.004
     spiral_timeout_s: float = 120.0  # with back-outs a jammed peg gets retries (60 s: 3 fewer of 9 failures seated)
     # Keep matching the hole's yaw with the arm during the spiral (outlines that fit at any yaw,
