@@ -210,16 +210,12 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             log.hand_actions += 1
             clock.sleep(0.3)
 
-        def release_and_look(rise_m: float, open_after_rise: bool = False) -> bool:
+        def release_and_look(rise_m: float) -> bool:
             """Open the hand, rise clear of the peg and detect it afresh on the table (the fingers
-            around it are what a tracker loses it to). True if the tracker found it.
-            open_after_rise: rise first, then open (fingers closed on air beside the peg)."""
-            if not open_after_rise:
-                hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
-            cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
-            if open_after_rise:
-                hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
+            around it are what a tracker loses it to). True if the tracker found it."""
+            hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
             log.hand_actions += 1
+            cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
             near = {peg.peg_name: (flange_seen()[:3, 3], LET_GO_NEAR_M)}
             return _redetect(tracker, [peg.peg_name], near=near)[peg.peg_name]
 
@@ -228,12 +224,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
         # see with the tracker where the peg sits relative to where the nominal model says the palm
         # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
-        closes_after_first = config.regrasps + GRASP_RETRIES
-        z_held = None  # the commanded flange height of the last grasp that lifted the peg
-        for grasp_no in range(closes_after_first + 1):
-            # The last pass only checks the last close (it closed after a lost lift of a rectangle
-            # held upright, and was never lifted: traced, learned rectangle seed 7).
-            last = grasp_no == closes_after_first
+        for grasp_no in range(config.regrasps + GRASP_RETRIES):
             T_before = None
             try:
                 T_before = peg_pose()
@@ -248,8 +239,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 # again, grasp anew. Lost in the lift, it is first taken back down the lift and as
                 # far as it was last seen up in the hand: let go from where the tracker lost it, a
                 # rectangle held 16 deg off upright fell over (traced, learned seed 7).
-                if last:
-                    continue  # to the grasp's failure below
                 if T_before is not None:
                     carried_up = max(0.0, lowest_corner_z(T_before) - table_z - LOST_LIFT_GAP_M)
                     cart.move_by([0.0, 0.0, -(REGRASP_LIFT_M + carried_up)], settle_s=0.3)
@@ -260,24 +249,16 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             lifted = moved[2] > REGRASP_LIFT_M / 2
             if lifted and grasp_no >= config.regrasps:
                 break
-            if last:
-                continue
             expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
             # Held: the tracked offset is the arm's error plus the grasp's, its rise capped (a peg
             # slipping in the fingers read centimetres off in z: traced on rectangle 5, learned, the
             # corrected grasps closed 5-6 cm above it). Missed: only xy is known, and a miss above
-            # the peg is the likely cause, so go 1 cm lower, or back to where a grasp last held
-            # (a regrasp raised 37 mm by that correction closed over a small circle's top, and
-            # 1 cm lower missed again: oracle seed 0, read 6 cm aside at first).
-            z_closed = cart.T_cmd()[2, 3] - REGRASP_LIFT_M  # where this grasp closed (commanded)
+            # the peg is the likely cause, so go 1 cm lower.
             if lifted:
                 error = T_peg[:3, 3] - expected
                 error[2] = min(error[2], REGRASP_MAX_RISE_M)
-                z_held = z_closed
             else:
                 error = np.array([*(T_peg[:2, 3] - expected[:2]), -0.01])
-                if z_held is not None:
-                    error[2] = z_held - z_closed - 0.002  # (the regrasp closes 2 mm above its error)
             # Down until the peg's lowest corner is 2 mm over the table (tracked), at least the
             # lift: the closing fingers carry a peg 21-32 mm up, and let go from there a triangle
             # held 10 deg off upright fell over (oracle seed 4) and the grasps after it closed on air.
@@ -285,16 +266,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             # the grasp, and that centre put 2 mm up pressed a corner 4-5 mm into the table, which
             # turned the peg on in the fingers (traced, learned seeds 7 and 8: to 26 deg, and over).
             lift_back = REGRASP_LIFT_M - 0.002  # the check lift's own way down, 2 mm short
-            if lifted:
-                down = max(REGRASP_LIFT_M, lowest_corner_z(T_peg) - table_z) - 0.002
-                cart.move_by([0.0, 0.0, -down], settle_s=0.3)
-            else:
-                # Missed, the fingers closed on air beside the peg: they stay up, rise closed and open
-                # only clear of it. Taken back down and opened beside it, a finger swept a small circle
-                # over (traced, learned seed 10).
-                down = 0.0
+            down = max(REGRASP_LIFT_M, lowest_corner_z(T_peg) - table_z) - 0.002
+            cart.move_by([0.0, 0.0, -down], settle_s=0.3)
             p_held = peg_pose()[:3, 3]
-            if release_and_look(REDETECT_RISE_M, open_after_rise=not lifted):
+            if release_and_look(REDETECT_RISE_M):
                 # Where the peg came to rest, against where it was seen held: the shift on release,
                 # and (both readings share it) any bias the tracker had while the fingers hid it.
                 error[:2] += peg_pose()[:2, 3] - p_held[:2]
