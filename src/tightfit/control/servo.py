@@ -290,9 +290,11 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     single jump in the fingers is no such drift (oracle rectangle seed 0: 20 mm in a second, then
     held there, and inserted).
     fade_inside_m: the hand's spiral fades out linearly over the first fade_inside_m of the way
-    into the hole (tracked), and is off deeper in: there the walls align the peg, and the spiral's
-    roll of a degree or so wedges it, more than 0.25 mm of clearance admits over a deep engagement
-    (traced, learned small circle seed 0: 6-19 mm in for 250 s, until the timeout).
+    into the hole (tracked), and is off deeper in. Its roll of a degree or so can wedge a peg
+    deep in, more than 0.25 mm of clearance admits (traced, learned small circle seed 0: 6-19 mm
+    in for 250 s, until the timeout), but it also shakes a peg that entered tilted straight (oracle
+    triangle 11 crept in without it): in the whole benchmark 5 mm lost more than it won, so
+    default_config leaves it at inf (never fades).
     """
     def yaw_swing(pushed_s: float) -> float:
         # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
