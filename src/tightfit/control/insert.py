@@ -210,16 +210,12 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             log.hand_actions += 1
             clock.sleep(0.3)
 
-        def release_and_look(rise_m: float, open_after_rise: bool = False) -> bool:
+        def release_and_look(rise_m: float) -> bool:
             """Open the hand, rise clear of the peg and detect it afresh on the table (the fingers
-            around it are what a tracker loses it to). True if the tracker found it.
-            open_after_rise: rise first, then open (fingers that closed on air beside the peg)."""
-            if not open_after_rise:
-                hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
-            cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
-            if open_after_rise:
-                hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
+            around it are what a tracker loses it to). True if the tracker found it."""
+            hand.set_actuators(openhand.OPEN_COMMAND, 0.5)
             log.hand_actions += 1
+            cart.move_by([0.0, 0.0, rise_m], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
             near = {peg.peg_name: (flange_seen()[:3, 3], LET_GO_NEAR_M)}
             return _redetect(tracker, [peg.peg_name], near=near)[peg.peg_name]
 
@@ -274,12 +270,14 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 down = max(REGRASP_LIFT_M, lowest_corner_z(T_peg) - table_z) - 0.002
                 cart.move_by([0.0, 0.0, -down], settle_s=0.3)
             else:
-                # Closed on air beside the peg: the fingers stay up, rise closed and open only clear
-                # of it. Taken back down and opened beside it, a finger swept a small circle over
-                # (traced, learned seed 10).
+                # Not lifted: the fingers closed on air beside or over the peg (or hold one stuck
+                # fast). They open where the check lift left them: taken back down and opened
+                # there, a finger swept a small circle over (traced, learned seed 10), and risen
+                # closed first, they pulled a rectangle stuck in the hole's mouth out and let it
+                # fall from 6 cm (learned seed 2).
                 down = 0.0
             p_held = peg_pose()[:3, 3]
-            if release_and_look(REDETECT_RISE_M, open_after_rise=not lifted):
+            if release_and_look(REDETECT_RISE_M):
                 # Where the peg came to rest, against where it was seen held: the shift on release,
                 # and (both readings share it) any bias the tracker had while the fingers hid it.
                 error[:2] += peg_pose()[:2, 3] - p_held[:2]
