@@ -253,6 +253,59 @@ def test_a_misreading_after_the_check_lift_is_a_loss_and_the_peg_goes_back_down_
     assert r.success, r.reason
 
 
+class _ReadsThePegHighUntilDetectedAgain(OracleTracker):
+    """The oracle, but it reads the peg 3 cm higher than it is until it is detected afresh."""
+
+    high = True
+
+    def get_poses(self):
+        poses = dict(super().get_poses())
+        if self.high:
+            name = next(n for n in poses if not n.endswith("_hole"))
+            T = poses[name].T_world_obj.copy()
+            T[2, 3] += 0.03
+            poses[name] = dataclasses.replace(poses[name], T_world_obj=T)
+        return poses
+
+    def reinitialize(self, names=None, estimator=None, near=None):
+        self.high = False
+        return super().reinitialize(names, estimator)
+
+
+def test_fingers_that_closed_on_air_open_where_the_check_lift_left_them() -> None:
+    """Grasped 3 cm high (a misreading), the small circle is pulled up into the palm, and the
+    regrasp's height correction closes the fingers over its top, on air. The check lift does not
+    lift it; the fingers then open where that lift left them, not taken back down over the peg
+    (opened there, a finger swept learned small circle 10 over), and the peg still stands."""
+    from tightfit.control.insert import REGRASP_LIFT_M
+    from tightfit.robot import openhand
+
+    closes, opens = [], []
+
+    def factory(wc):
+        tr = _ReadsThePegHighUntilDetectedAgain(wc)
+        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+
+        def recording(a, duration_s=0.2):
+            opening = np.allclose(a, openhand.OPEN_COMMAND)
+            z = gt.T_world_flange()[2, 3]
+            set_actuators(a, duration_s)
+            touching = any(c[1].startswith("hand/") for c in gt.contacts_of(wc.peg_name))
+            tilt = float(np.degrees(np.arccos(np.clip(gt.T_world_peg()[2, 2], -1.0, 1.0))))
+            (opens if opening else closes).append((z, touching, tilt))
+
+        hand.set_actuators = recording
+        return tr
+
+    run_trial("small_circle", seed=0, tracker="oracle", tracker_factory=factory)
+    first, regrasp = closes[:2]
+    assert first[1] and not regrasp[1], closes  # held, then closed on air
+    assert regrasp[0] - first[0] > 0.02  # the miss was the height correction's
+    z_open, touching, tilt = opens[2]  # opens: at the start, the regrasp's release, after the miss
+    assert z_open - regrasp[0] > REGRASP_LIFT_M - 0.003, (opens, regrasp)  # at the check lift's height
+    assert not touching and tilt < 2.0, opens[2]  # clear of the peg, which still stands
+
+
 def test_the_regrasp_puts_the_peg_down_before_letting_go() -> None:
     """The closing fingers carry the peg 21-32 mm up. Let go from there after the check lift, the
     oracle triangle (seed 4, held 10 deg off upright) toppled, and every grasp after it closed on

@@ -266,15 +266,18 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             # the grasp, and that centre put 2 mm up pressed a corner 4-5 mm into the table, which
             # turned the peg on in the fingers (traced, learned seeds 7 and 8: to 26 deg, and over).
             lift_back = REGRASP_LIFT_M - 0.002  # the check lift's own way down, 2 mm short
-            if lifted:
+            T_hole_peg = np.linalg.inv(poses_or_raise(tracker, peg.peg_name, peg.hole_name)[1]) @ T_peg
+            in_hole = (np.hypot(*T_hole_peg[:2, 3]) < peg.profile.max_width_m
+                       and T_hole_peg[2, 3] < peg.hole_depth_m)  # let go there by a recovery, stuck
+            if lifted or in_hole:
                 down = max(REGRASP_LIFT_M, lowest_corner_z(T_peg) - table_z) - 0.002
                 cart.move_by([0.0, 0.0, -down], settle_s=0.3)
             else:
-                # Not lifted: the fingers closed on air beside or over the peg (or hold one stuck
-                # fast). They open where the check lift left them: taken back down and opened
-                # there, a finger swept a small circle over (traced, learned seed 10), and risen
-                # closed first, they pulled a rectangle stuck in the hole's mouth out and let it
-                # fall from 6 cm (learned seed 2).
+                # Not lifted off the table: the fingers closed on air beside or over the peg. They
+                # open where the check lift left them: taken back down and opened there, a finger
+                # swept a small circle over (traced, learned seed 10). A peg in the hole's mouth
+                # that did not rise is stuck there, the fingers slid up it: they go back down as
+                # after a held grasp (opened higher up, learned rectangle 2's next grasps failed).
                 down = 0.0
             p_held = peg_pose()[:3, 3]
             if release_and_look(REDETECT_RISE_M):
