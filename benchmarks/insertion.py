@@ -57,6 +57,7 @@ def _run(job: dict) -> dict:
     # How often the controller set the peg down and started over (lost, dropped, turned, out of time).
     row["recoveries"] = sum(1 for name, _ in r.get("phases", []) if name == "recover")
     row["phases"] = [[name, round(float(t), 2)] for name, t in r.get("phases", [])]  # (phase, start s)
+    row["hand_fixes"] = r.get("hand_fixes", [])  # (s, agreement, offset mm) per look at the open hand
     return row
 
 

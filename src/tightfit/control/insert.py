@@ -47,6 +47,16 @@ REGRASP_LIFT_M = 0.02
 GRASP_RETRIES = 2  # extra grasps after a miss
 # The regrasp's height correction is +21 to +32 mm on every oracle grasp: more is a misreading.
 REGRASP_MAX_RISE_M = 0.04
+# The open hand centred over the peg before a close (config.grasp_centre_hand): at most this
+# many corrective moves, each after a look at the hand standing still; none where the hand's fit
+# agrees with the depth image less than HAND_MIN_AGREEMENT (it agreed 0.89-0.92 at a grasp), the
+# hand is within HAND_CENTRED_M already, or the fit says it is further off than the arm's error
+# can be (the paper's arm: up to 2.6 cm).
+HAND_CENTRE_MOVES = 2
+HAND_LOOK_S = 0.1
+HAND_MIN_AGREEMENT = 0.7
+HAND_CENTRED_M = 0.001
+HAND_MAX_FIX_M = 0.03
 REDETECT_RISE_M = 0.05  # open fingers this far above the grasp are clear of the peg's cluster
 # A peg read after the check lift further than this both from where the lift would have taken it
 # and from where it was is a misreading: the tracker has lost it (traced, learned rectangle seed 7:
@@ -126,12 +136,14 @@ def _down_with_x(x_world: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegModel,
            config: InsertionConfig, policy: HandPolicy | None = None,
-           log: EventLog | None = None) -> InsertionOutcome:
+           log: EventLog | None = None, hand_locator=None) -> InsertionOutcome:
     """Grasp the peg where the tracker sees it, tilt it, bring its edge into the hole, rotate it
     upright with the hand and spiral it down until the tracker sees it seated.
 
     log: where phases and hand actions are counted; pass one to keep them when a failure
-    (lost track, unreachable hole...) ends the trial with an exception."""
+    (lost track, unreachable hole...) ends the trial with an exception.
+    hand_locator: a `tightfit.perception.hand.HandLocator` (the camera's view of the open hand),
+    used where config.grasp_centre_hand asks for it (see centre_hand_over)."""
     t_wall = time.perf_counter()
     deadline = clock.now() + config.timeout_s
     policy = policy or LearnedPolicy()  # the paper's g; PatternPolicy is the hand-written baseline
@@ -206,9 +218,29 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                                f"{p_grasp[1]:.3f}) m: {err}") from err
                     raise
             cart.move_to(_pose(R_grasp, p_grasp), settle_s=0.5, speed_m_s=config.grasp_speed_m_s)
+            centre_hand_over(T_peg_table)
             hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)
+
+        def centre_hand_over(T_peg_now: NDArray[np.float64]) -> None:
+            """Before the fingers close: where the camera sees the open hand, move it so that the
+            palm's axis, at the fingertips' height, stands over the peg's top as the tracker sees
+            it. The encoders and the nominal model put the hand millimetres to centimetres off
+            (see tightfit.perception.hand); the fingers do not centre a peg as they close."""
+            if hand_locator is None or not config.grasp_centre_hand:
+                return
+            reach = openhand.flange_height_above_contacts(d_o)
+            top = T_peg_now[:3, 3] + T_peg_now[:3, 2] * peg.height_m
+            for _ in range(HAND_CENTRE_MOVES):
+                clock.sleep(HAND_LOOK_S)  # a frame of the hand standing still
+                T_flange, agreement = hand_locator.locate(flange_seen(), {peg.peg_name: T_peg_now})
+                off = top[:2] - (T_flange @ [0.0, 0.0, reach, 1.0])[:2]
+                log.hand_fixes.append((round(clock.now(), 2), round(float(agreement), 3),
+                                       [round(float(v) * 1e3, 1) for v in off]))
+                if agreement < HAND_MIN_AGREEMENT or not HAND_CENTRED_M < np.linalg.norm(off) < HAND_MAX_FIX_M:
+                    return  # not seen well enough, centred already, or a misfit
+                cart.move_by([off[0], off[1], 0.0], settle_s=0.3, speed_m_s=config.grasp_speed_m_s)
 
         def release_and_look(rise_m: float) -> bool:
             """Open the hand, rise clear of the peg and detect it afresh on the table (the fingers
@@ -288,6 +320,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             # (the correction is from where the hand was lifted, not from where it let go)
             cart.move_by([0.0, 0.0, -REDETECT_RISE_M + error[2] + down - lift_back], settle_s=0.5,
                          speed_m_s=config.grasp_speed_m_s)
+            centre_hand_over(peg_pose())
             hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             clock.sleep(0.3)

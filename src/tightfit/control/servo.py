@@ -40,6 +40,9 @@ class EventLog:
     arm_steps: int = 0
     planning_s: float = 0.0  # motion planning time (wall), every call to the planner
     phases: list[tuple[str, float]] = field(default_factory=list)  # (name, start time s)
+    # Each look at the open hand before a close (grasp_centre_hand): (time s, the fit's depth
+    # agreement, the palm axis' xy offset from the peg's top it read, mm).
+    hand_fixes: list[tuple[float, float, list[float]]] = field(default_factory=list)
 
     def phase(self, name: str, t: float) -> None:
         self.phases.append((name, float(t)))

@@ -44,6 +44,7 @@ class TrialResult:
     depth_mm: float  # how far the peg's bottom is below the rim at the end
     tilt_deg: float
     phases: list
+    hand_fixes: list = dataclasses.field(default_factory=list)  # looks at the open hand (grasp_centre_hand)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -144,8 +145,14 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
 
         recorder = TraceRecorder(wc, trk, log)
         wc.add_observer(recorder, TRACE_PERIOD_S)
+    locator = None
+    if cfg.grasp_centre_hand:
+        from tightfit.perception.hand import HandLocator
+        from tightfit.sim.tracking_models import peg_model
+
+        locator = HandLocator(wc.robot.camera, [peg_model(wc.config.peg_profile, PEG_HEIGHT_M, textured=False)])
     try:
-        out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg, log=log)
+        out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg, log=log, hand_locator=locator)
         reason = out.reason
     except TrialTimeout:
         reason = "timeout"
@@ -186,6 +193,9 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
                          reason="success" if success else reason, planning_s=round(planning_s, 4),
                          total_s=round(wc.clock.now(), 2), wall_s=round(time.perf_counter() - t_wall, 2),
                          hand_actions=log.hand_actions, depth_mm=round(depth_m * 1e3, 2),
-                         tilt_deg=round(float(np.degrees(tilt)), 2), phases=log.phases)
+                         tilt_deg=round(float(np.degrees(tilt)), 2), phases=log.phases,
+                         hand_fixes=log.hand_fixes)
+    if locator is not None:
+        locator.close()
     wc.close()
     return result

@@ -36,6 +36,11 @@ class InsertionConfig:
     grasp_speed_m_s: float = 0.10
     grasp_squeeze_rad: float = 0.4  # tendon travel past first contact: sets the grip force
     regrasps: int = 1  # grasp, measure the in-hand offset with the tracker, grasp again
+    # Before each close, look at the open hand with the camera and move it over the peg
+    # (insert's centre_hand_over, tightfit.perception.hand). Ground truth at the first two closes,
+    # learned rectangle seeds 2, 6, 7, 8: the peg's top 4.9-13.8 mm off the palm's axis without,
+    # 0.6-2.9 mm with.
+    grasp_centre_hand: bool = True
     # Before a recovery's set-down, a peg hanging within this of the palm axis gets the grasp's
     # own finger command back (0: never), so that all three fingers hold it when they let go.
     set_down_regrip_below_rad: float = np.radians(15.0)
