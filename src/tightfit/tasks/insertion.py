@@ -39,8 +39,9 @@ class InsertionConfig:
     # Before each close, look at the open hand with the camera and move it over the peg
     # (insert's centre_hand_over, tightfit.perception.hand). Ground truth at the first two closes,
     # learned rectangle seeds 2, 6, 7, 8: the peg's top 4.9-13.8 mm off the palm's axis without,
-    # 0.6-2.9 mm with.
-    grasp_centre_hand: bool = True
+    # 0.6-2.9 mm with. Off: in the whole benchmark at 7f8b8c1 it cost trials (learned 55 -> 51/60,
+    # oracle 58 -> 56/60; the learned trials' recoveries 9 -> 21), for reasons not yet traced.
+    grasp_centre_hand: bool = False
     # Before a recovery's set-down, a peg hanging within this of the palm axis gets the grasp's
     # own finger command back (0: never), so that all three fingers hold it when they let go.
     set_down_regrip_below_rad: float = np.radians(15.0)
