@@ -134,6 +134,13 @@ def _down_with_x(x_world: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.column_stack([x, y, z])
 
 
+def _in_hole_mouth(T_world_peg: NDArray[np.float64], T_world_hole: NDArray[np.float64], peg: PegModel) -> bool:
+    """The peg stands in the hole's mouth (a recovery let go of it there): within its own width
+    of the hole's axis, its bottom below the rim."""
+    T_hole_peg = np.linalg.inv(T_world_hole) @ T_world_peg
+    return bool(np.hypot(*T_hole_peg[:2, 3]) < peg.profile.max_width_m and T_hole_peg[2, 3] < peg.hole_depth_m)
+
+
 def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegModel,
            config: InsertionConfig, policy: HandPolicy | None = None,
            log: EventLog | None = None, hand_locator=None) -> InsertionOutcome:
@@ -298,10 +305,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             # the grasp, and that centre put 2 mm up pressed a corner 4-5 mm into the table, which
             # turned the peg on in the fingers (traced, learned seeds 7 and 8: to 26 deg, and over).
             lift_back = REGRASP_LIFT_M - 0.002  # the check lift's own way down, 2 mm short
-            T_hole_peg = np.linalg.inv(poses_or_raise(tracker, peg.peg_name, peg.hole_name)[1]) @ T_peg
-            in_hole = (np.hypot(*T_hole_peg[:2, 3]) < peg.profile.max_width_m
-                       and T_hole_peg[2, 3] < peg.hole_depth_m)  # let go there by a recovery, stuck
-            if lifted or in_hole:
+            if lifted or _in_hole_mouth(T_peg, poses_or_raise(tracker, peg.peg_name, peg.hole_name)[1], peg):
                 down = max(REGRASP_LIFT_M, lowest_corner_z(T_peg) - table_z) - 0.002
                 cart.move_by([0.0, 0.0, -down], settle_s=0.3)
             else:
