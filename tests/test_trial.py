@@ -197,19 +197,22 @@ def test_a_regrasp_does_not_follow_a_height_misreading_up_off_the_peg() -> None:
 class _ReadsTheFirstCheckLiftAside(OracleTracker):
     """The oracle, but once the peg is up 4 cm in the hand for the first time (the top of the first
     check lift) it reads 3 cm aside, until it is detected afresh (a learned tracker slid 15-22 mm
-    out of a rectangle's pose in that lift: seed 7)."""
+    out of a rectangle's pose in that lift: seed 7). times: so in that many lifts."""
 
+    times = 1
     z_rest = None
     aside = None  # None: not yet; True: reading aside; False: detected afresh since
     at_open = None  # ground truth when the hand first opens after reading aside: height, tilt (deg)
+    asides = 0  # lifts read aside so far
 
     def get_poses(self):
         poses = dict(super().get_poses())
         name = next(n for n in poses if not n.endswith("_hole"))
         T = poses[name].T_world_obj.copy()
         self.z_rest = T[2, 3] if self.z_rest is None else self.z_rest
-        if self.aside is None and T[2, 3] - self.z_rest > 0.04:
+        if not self.aside and self.asides < self.times and T[2, 3] - self.z_rest > 0.04:
             self.aside = True
+            self.asides += 1
         if self.aside:
             T[0, 3] += 0.03
             poses[name] = dataclasses.replace(poses[name], T_world_obj=T)
@@ -250,6 +253,28 @@ def test_a_misreading_after_the_check_lift_is_a_loss_and_the_peg_goes_back_down_
     height, tilt = tr.at_open
     assert height < 0.006 and tilt < 6.0, tr.at_open  # back on the table, not 4-5 cm up
     assert "align_yaw" in [name for name, _ in r.phases]  # grasped afresh and lifted
+    assert r.success, r.reason
+
+
+def test_the_grasp_after_the_last_lost_lift_is_checked_too() -> None:
+    """Lost in every check lift the grasp loop allows, the peg is set down and grasped once more,
+    and that last grasp is lifted and checked like the others, not given up unlifted (traced,
+    learned rectangle seed 7: its fourth grasp held the peg 2 deg off upright, and the trial ended
+    "grasp failed")."""
+    from tightfit.control.insert import GRASP_RETRIES
+    from tightfit.tasks.insertion import default_config
+
+    made = []
+
+    def factory(wc):
+        tr = _ReadsTheFirstCheckLiftAside(wc)
+        tr.times = default_config("large_circle").regrasps + GRASP_RETRIES
+        made.append(tr)
+        return tr
+
+    r = run_trial("large_circle", seed=0, tracker="oracle", tracker_factory=factory)
+    assert made[0].asides == made[0].times and made[0].aside is False
+    assert "align_yaw" in [name for name, _ in r.phases], r.reason  # held and lifted
     assert r.success, r.reason
 
 

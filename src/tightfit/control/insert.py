@@ -263,10 +263,16 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
         # see with the tracker where the peg sits relative to where the nominal model says the palm
         # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
-        for grasp_no in range(config.regrasps + GRASP_RETRIES):
+        closes_after_first = config.regrasps + GRASP_RETRIES
+        for grasp_no in range(closes_after_first + 1):
+            # The last pass only checks the last close: unchecked, a rectangle's fourth grasp held it
+            # 2 deg off upright and the trial ended "grasp failed" (traced, learned seed 7).
+            last = grasp_no == closes_after_first
             T_before = None
             try:
                 T_before = peg_pose()
+                if last and _tilt_deg(T_before) > MAX_GRASPABLE_TILT_DEG:
+                    continue  # knocked over: lifted, it would be held on its side
                 cart.move_by([0.0, 0.0, REGRASP_LIFT_M], settle_s=0.3)
                 T_peg = peg_pose()
                 moved = T_peg[:3, 3] - T_before[:3, 3]
@@ -278,6 +284,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 # again, grasp anew. Lost in the lift, it is first taken back down the lift and as
                 # far as it was last seen up in the hand: let go from where the tracker lost it, a
                 # rectangle held 16 deg off upright fell over (traced, learned seed 7).
+                if last:
+                    continue  # to the grasp's failure below
                 if T_before is not None:
                     carried_up = max(0.0, lowest_corner_z(T_before) - table_z - LOST_LIFT_GAP_M)
                     cart.move_by([0.0, 0.0, -(REGRASP_LIFT_M + carried_up)], settle_s=0.3)
@@ -288,6 +296,8 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             lifted = moved[2] > REGRASP_LIFT_M / 2
             if lifted and grasp_no >= config.regrasps:
                 break
+            if last:
+                continue
             expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
             # Held: the tracked offset is the arm's error plus the grasp's, its rise capped (a peg
             # slipping in the fingers read centimetres off in z: traced on rectangle 5, learned, the
