@@ -91,7 +91,7 @@ class InsertionConfig:
     # up to spiral_max_coarse_hover_s more (spiral_insertion's coarse_xy_m; inf: off). Pushed on the
     # rim, a peg does not follow the arm's centring steps: learned large circle seed 2 sat 0.55 mm
     # off, read 0.56 mm off, for 30 s while the commanded flange went 5 mm and the encoders' under
-    # 1 mm (traced). The pear keeps it off (see default_config).
+    # 1 mm (traced). Every peg, the pear too (README, the spiral: learned pear 4 199.6 -> 74.2 s).
     spiral_coarse_hover_xy_m: float = 0.00035
     spiral_max_coarse_hover_s: float = 30.0
     spiral_max_hover_s: float = 20.0  # hovering in all before the spiral pushes regardless (noisy trackers)
@@ -173,11 +173,9 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
         # triangle 4 and rectangle 7 timed out, which insert without (198.8 and 225.5 s).
         # Where the scan after the lift pins its yaw down nowhere, it is looked at from 60 deg of
         # wrist either way (learned seeds 9-11 held 4.2-7.6 deg off; see insert's _look_for_own_turn).
-        # No coarse hover: a held pear a few degrees off in yaw reads 0.3-2 mm of position jitter
-        # (tried on 2026-12-20 with two tracker changes: 3 of 11 learned pears timed out).
         return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0), spiral_max_yaw_turn_rad=np.radians(10.0),
                                spiral_hover_yaw_rad=float("inf"), spiral_jam_wiggle_rad=float(np.radians(0.6)),
-                               own_turn_views_deg=(60.0, -60.0), spiral_coarse_hover_xy_m=float("inf"))
+                               own_turn_views_deg=(60.0, -60.0))
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
