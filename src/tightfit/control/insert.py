@@ -262,7 +262,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         approach_and_close(T_peg_table)
         # The arm misses its target by centimetres, so the first grasp is off-centre. Lift a little,
         # see with the tracker where the peg sits relative to where the nominal model says the palm
-        # is, put it back down and grasp again with that error taken out (encoders, model, tracker).
+        # is, put it back down and grasp again over where it comes to rest. (That re-aims at the peg:
+        # the arm's own error stays in; ground truth, learned rectangle 7 closed 12.4 mm off three
+        # times in a row. Only the camera sees it: tightfit.perception.hand.)
         closes_after_first = config.regrasps + GRASP_RETRIES
         for grasp_no in range(closes_after_first + 1):
             # The last pass only checks the last close: unchecked, a rectangle's fourth grasp held it
