@@ -287,7 +287,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                 # far as it was last seen up in the hand: let go from where the tracker lost it, a
                 # rectangle held 16 deg off upright fell over (traced, learned seed 7).
                 if last:
-                    continue  # to the grasp's failure below
+                    continue  # to the grasp's failure below (the loop's else)
                 if T_before is not None:
                     carried_up = max(0.0, lowest_corner_z(T_before) - table_z - LOST_LIFT_GAP_M)
                     cart.move_by([0.0, 0.0, -(REGRASP_LIFT_M + carried_up)], settle_s=0.3)
@@ -299,7 +299,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             if lifted and grasp_no >= config.regrasps:
                 break
             if last:
-                continue
+                continue  # not lifted: to the grasp's failure below (the loop's else)
             expected = cart.T_cmd()[:3, 3] - np.array([0.0, 0.0, below_flange])
             # Held: the tracked offset is the arm's error plus the grasp's, its rise capped (a peg
             # slipping in the fingers read centimetres off in z: traced on rectangle 5, learned, the
