@@ -67,6 +67,16 @@ LOST_LIFT_GAP_M = 0.003  # a peg lost in the check lift is let go with its lowes
 # left: setting the peg down, grasping, tilting and reaching the rim again take ~45 s.
 RETRY_MIN_S = 70.0
 DEADLINE_MARGIN_S = 5.0  # the spiral stops this long before the task's timeout
+# A peg let go deep in the hole (spiral_let_go_in_m): the fingers open over LET_GO_OPEN_S; it is
+# seated once it reads within seated_sure of the floor, within LET_GO_INSIDE_M of the axis and
+# LET_GO_UPRIGHT_DEG of upright, for LET_GO_HOLD_S, looked at every LET_GO_LOOK_S for LET_GO_WAIT_S
+# (released 17.7 mm in, a rectangle was on the floor 1.5 s later: traced, learned seed 2)
+LET_GO_OPEN_S = 0.5
+LET_GO_WAIT_S = 2.5
+LET_GO_LOOK_S = 0.1
+LET_GO_HOLD_S = 0.5
+LET_GO_INSIDE_M = 0.002
+LET_GO_UPRIGHT_DEG = 2.0
 # choice: an IK miss by more than this is distance, not a wrist limit (those miss by 1-6 mm and
 # a large angle; fallen pegs beyond the arm missed by 56-250 mm)
 OUT_OF_REACH_MM = 20.0
@@ -433,6 +443,32 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         _align_yaw(ctx, symmetry)
         if _rescan_own_turn(tracker, peg.peg_name, clock):  # and the turns in the hand since
             _align_yaw(ctx, symmetry)
+        def let_go_in_hole() -> bool:
+            # The fingers hold a peg deep in the hole against a wall; let go, it drops in. Seated
+            # so, the hand stays open (closed again, the fingers drew a seated rectangle 12 mm
+            # back out: traced, learned seed 2); else they grip it again where it is.
+            log.phase("let_go", clock.now())
+            tracker.carry(peg.peg_name, None)
+            hand.set_actuators(openhand.OPEN_COMMAND, LET_GO_OPEN_S)
+            log.hand_actions += 1
+            t_end, seated_since = clock.now() + LET_GO_WAIT_S, None
+            while clock.now() < t_end:
+                clock.sleep(LET_GO_LOOK_S)
+                T_peg, T_hole = poses_or_raise(tracker, peg.peg_name, peg.hole_name)
+                T_hp = np.linalg.inv(T_hole) @ T_peg
+                if (T_hp[2, 3] <= config.seated_sure_m and np.hypot(*T_hp[:2, 3]) < LET_GO_INSIDE_M
+                        and _tilt_deg(T_hp) < LET_GO_UPRIGHT_DEG):
+                    seated_since = clock.now() if seated_since is None else seated_since
+                    if clock.now() - seated_since >= LET_GO_HOLD_S:
+                        return True
+                else:
+                    seated_since = None
+            hand.set_actuators(grasp_cmd, 1.0)
+            log.hand_actions += 1
+            tracker.carry(peg.peg_name, flange_seen)
+            log.phase("spiral", clock.now())
+            return False
+
         log.phase("spiral", clock.now())
         timeout = min(config.spiral_timeout_s, deadline - DEADLINE_MARGIN_S - clock.now())
         seated = spiral_insertion(ctx, config.seated_tol_m, timeout, config.spiral_amplitude_rad,
@@ -465,7 +501,9 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   max_coarse_hover_s=config.spiral_max_coarse_hover_s,
                                   seated_sure_m=config.seated_sure_m,
                                   grip_point_peg=np.array([0.0, 0.0, h]), left_hand_m=config.spiral_left_hand_m,
-                                  left_hand_s=config.spiral_left_hand_s)
+                                  left_hand_s=config.spiral_left_hand_s, let_go=let_go_in_hole,
+                                  let_go_in_m=config.spiral_let_go_in_m, let_go_stall_s=config.spiral_let_go_stall_s,
+                                  max_let_gos=config.spiral_max_let_gos)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
