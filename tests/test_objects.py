@@ -327,6 +327,25 @@ def test_aligned_peg_seats_and_off_centre_peg_stays_on_the_rim(name: str) -> Non
         assert off.bottom_z_m > HOLE_DEPTH_M - 0.1e-3
 
 
+# --- physics: a peg let go deep in the hole drops to the floor (the spiral's let_go) ----------
+@pytest.mark.parametrize("name", PEGS)
+@pytest.mark.parametrize("tilt_deg", [0.0, 0.5])
+def test_a_peg_let_go_12mm_inside_its_hole_drops_to_the_floor(name: str, tilt_deg: float) -> None:
+    """Free 12 mm inside its hole, upright or leaning as far as 0.25 mm of clearance lets it
+    there (0.5 deg), it falls to the floor within 1.5 s: nothing in the hole holds a peg that
+    the fingers no longer press against a wall."""
+    model, data = _peg_in_hole(name)
+    adr = model.joint(model.body("peg").jntadr[0]).qposadr[0]
+    data.qpos[adr + 2] += HOLE_DEPTH_M - 0.012
+    half = np.radians(tilt_deg) / 2
+    data.qpos[adr + 3:adr + 7] = [np.cos(half), np.sin(half), 0.0, 0.0]
+    mujoco.mj_forward(model, data)
+    z_seated = data.qpos[adr + 2] - (HOLE_DEPTH_M - 0.012)
+    for _ in range(_steps(model, 1.5)):
+        mujoco.mj_step(model, data)
+    assert data.qpos[adr + 2] - z_seated < 0.3e-3, f"{name} stayed {(data.qpos[adr + 2] - z_seated) * 1e3:.2f} mm up"
+
+
 # --- physics: mounts ----------------------------------------------------------------------------
 def _hole_under_side_force(mount: str, force_n: float) -> tuple[float, float, int]:
     """Displacement of the hole block under force_n along x, after release, and table contacts."""

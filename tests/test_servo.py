@@ -869,16 +869,17 @@ def test_a_cartesian_move_takes_its_distance_over_its_speed() -> None:
 
 def _held_jammed_12mm_in(world: FakeWorld) -> dict:
     """Set world up with the peg 20 mm above its hole's rim; held, it goes down freely to 12 mm
-    inside and sticks there (the fingers hold it against a wall), however hard it is pushed; once
-    let go (state['free']) it lies on the floor."""
+    inside and sticks there (the fingers hold it against a wall), however hard it is pushed or
+    pulled; once let go (state['free']) it lies on the floor."""
     hang = world.T_world_peg
     world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.045]
-    state = {"free": False}
+    state = {"free": False, "stuck": False}
 
     def jammed():
         T = hang()
-        floor = world.T_world_hole[2, 3] + (0.0 if state["free"] else 0.013)
-        T[2, 3] = floor if state["free"] else max(T[2, 3], floor)
+        jam_z = world.T_world_hole[2, 3] + 0.013
+        state["stuck"] = state["stuck"] or T[2, 3] <= jam_z
+        T[2, 3] = world.T_world_hole[2, 3] if state["free"] else (jam_z if state["stuck"] else T[2, 3])
         return T
 
     world.T_world_peg = jammed
@@ -886,10 +887,9 @@ def _held_jammed_12mm_in(world: FakeWorld) -> dict:
 
 
 @pytest.mark.parametrize("drops", [True, False])
-def test_spiral_lets_go_of_a_peg_stuck_deep_in_the_hole(drops) -> None:
-    """Held, the peg sticks 12 mm in. After let_go_stall_s of going no deeper it is let go: where it
-    drops to the floor the spiral ends seated at once; where it stays, the hand grips it again and
-    the push goes on, and it is let go again after each further stall, max_let_gos times in all."""
+def test_a_spiral_out_of_time_lets_go_of_a_peg_stuck_deep_in_the_hole(drops) -> None:
+    """Held, the peg sticks 12 mm in until the spiral's timeout. Then, and only then, it is let go
+    (once): where it drops to the floor, the spiral ends seated; where it stays, not."""
     world = FakeWorld()
     state = _held_jammed_12mm_in(world)
     calls = []
@@ -901,18 +901,13 @@ def test_spiral_lets_go_of_a_peg_stuck_deep_in_the_hole(drops) -> None:
         return drops
 
     seated = spiral_insertion(_ctx(world), 0.001, timeout_s=30, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
-                              let_go=let_go, let_go_in_m=0.005, let_go_stall_s=1.0, max_let_gos=3)
+                              let_go=let_go, let_go_in_m=0.005)
     assert seated is drops
-    assert len(calls) == (1 if drops else 3)
-    # The peg reaches the jam after ~(20 + 12) mm at 4 mm/s; let go a stall of 1 s after that.
-    assert 8.0 < calls[0] < 12.0
-    assert all(b - a >= 2.0 for a, b in zip(calls, calls[1:]))  # each after a fresh stall
-    if drops:
-        assert world.clock.now() - calls[0] < 1.5
+    assert len(calls) == 1 and calls[0] >= 30.0
 
 
-def test_spiral_does_not_let_go_of_a_peg_stuck_short_of_let_go_in_m() -> None:
-    """Stuck 12 mm in, with let_go_in_m 15 mm: never let go; the spiral backs out and times out."""
+def test_a_spiral_out_of_time_keeps_a_peg_stuck_short_of_let_go_in_m() -> None:
+    """Stuck 12 mm in, with let_go_in_m 15 mm: never let go."""
     world = FakeWorld()
     _held_jammed_12mm_in(world)
     calls = []

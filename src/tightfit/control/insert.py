@@ -444,9 +444,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         if _rescan_own_turn(tracker, peg.peg_name, clock):  # and the turns in the hand since
             _align_yaw(ctx, symmetry)
         def let_go_in_hole() -> bool:
-            # The fingers hold a peg deep in the hole against a wall; let go, it drops in. Seated
-            # so, the hand stays open (closed again, the fingers drew a seated rectangle 12 mm
-            # back out: traced, learned seed 2); else they grip it again where it is.
+            # At a spiral timeout: the fingers can hold a peg deep in the hole against a wall; let
+            # go, it drops in. Seated so, the hand stays open (closed again, the fingers drew a
+            # seated rectangle 12 mm back out: traced, learned seed 2); else they grip it again
+            # for the recovery.
             log.phase("let_go", clock.now())
             tracker.carry(peg.peg_name, None)
             hand.set_actuators(openhand.OPEN_COMMAND, LET_GO_OPEN_S)
@@ -466,7 +467,6 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             hand.set_actuators(grasp_cmd, 1.0)
             log.hand_actions += 1
             tracker.carry(peg.peg_name, flange_seen)
-            log.phase("spiral", clock.now())
             return False
 
         log.phase("spiral", clock.now())
@@ -502,8 +502,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   seated_sure_m=config.seated_sure_m,
                                   grip_point_peg=np.array([0.0, 0.0, h]), left_hand_m=config.spiral_left_hand_m,
                                   left_hand_s=config.spiral_left_hand_s, let_go=let_go_in_hole,
-                                  let_go_in_m=config.spiral_let_go_in_m, let_go_stall_s=config.spiral_let_go_stall_s,
-                                  max_let_gos=config.spiral_max_let_gos)
+                                  let_go_in_m=config.spiral_let_go_in_m)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

@@ -225,8 +225,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      grip_point_peg: NDArray | None = None, left_hand_m: float = float("inf"),
                      left_hand_s: float = 2.0, left_hand_windows: int = 3,
                      fade_inside_m: float = float("inf"), let_go: Callable[[], bool] | None = None,
-                     let_go_in_m: float = float("inf"), let_go_stall_s: float = 1.0,
-                     max_let_gos: int = 3) -> bool:
+                     let_go_in_m: float = float("inf")) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -300,13 +299,14 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     in for 250 s, until the timeout), but it also shakes a peg that entered tilted straight (oracle
     triangle 11 crept in without it): in the whole benchmark 5 mm lost more than it won, so
     default_config leaves it at inf (never fades).
-    let_go (None: never): called once the peg reads at least let_go_in_m inside the hole (and not
-    yet seated) and has gone no deeper (by half a millimetre) for let_go_stall_s. It opens the
-    hand and returns True where the peg, let go, reads seated (the spiral ends there, True), else
-    it closes the hand on the peg again and the push starts afresh from where it is; at most
-    max_let_gos times. The fingers hold a peg deep in the hole against a wall: let go, it drops
-    in (traced, learned rectangle seed 2: held 17.7 mm in, 0.1-0.2 mm off the axis, it crept
-    1.5 mm in 60 s until the timeout; let go there, it fell to the floor in 1.5 s).
+    let_go (None: never): at the timeout, where the peg reads at least let_go_in_m inside the
+    hole, the spiral returns let_go(): it opens the hand and returns True where the peg, let go,
+    reads seated, else it closes the hand on the peg again (False). The fingers can hold a peg
+    deep in the hole against a wall: let go, it drops in (traced, learned rectangle seed 2: held
+    17.7 mm in, 0.1-0.2 mm off the axis, it crept 1.5 mm in 60 s until the timeout; let go there,
+    it fell to the floor in 1.5 s). Not sooner: a peg let go and not seated is gripped again, and
+    the fingers closing on a peg stuck in the hole drew it back out, up to 25 mm (traced, oracle
+    large circle seed 4, let go after 1 s of going no deeper: a spiral timeout, 64.9 s before).
     """
     def yaw_swing(pushed_s: float) -> float:
         # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
@@ -336,7 +336,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     seat_best, t_seat_best = np.inf, t0  # the deepest reading since it first read seated, and when
     tilted_since = None
     backout_t0, backout_depth0, backout_rise, backout_tilt0 = None, 0.0, 0.0, 0.0
-    let_gos = 0
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
@@ -403,20 +402,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             best_depth, t_best = depth, now  # still going in
         if entered and depth < deepest - 0.0005:
             deepest, t_deeper = depth, now
-        if (let_go is not None and entered and not backing_out and low_since is None and let_gos < max_let_gos
-                and ctx.hole_depth_m - depth >= let_go_in_m and now - t_deeper >= let_go_stall_s):
-            let_gos += 1
-            if let_go():
-                return True
-            # Gripped again where it is: the push, its preload and the hand's references start afresh.
-            T_peg, _ = ctx.poses()
-            base = np.asarray(ctx.hand.commanded(), dtype=float)
-            depth0, commanded_descent = None, 0.0
-            entered, best_depth, deepest = False, np.inf, np.inf
-            t_best = t_deeper = ctx.clock.now()
-            grip_ref, grip_ref_t, drifting = grip_in_flange(T_peg), ctx.clock.now(), 0
-            drag_ref = ctx.arm.T_cmd()[:2, 3] - T_peg[:2, 3]
-            continue
         if entered and not backing_out and not seating and (tilt > backout_tilt_rad or now - t_best > stall_s):
             backing_out = True  # tilted into a wedge, or jammed: pull out to the rim and retry
             backout_t0, backout_depth0, backout_rise, backout_tilt0 = now, depth, 0.0, tilt
@@ -521,4 +506,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                 yaw_turned -= yaw_step
         ctx.hand.set_actuators(a, duration_s=action_s)
         ctx.log.hand_actions += 1
+    if let_go is not None:
+        T_peg, T_hole = ctx.poses()
+        if ctx.hole_depth_m - (np.linalg.inv(T_hole) @ T_peg)[2, 3] >= let_go_in_m:
+            return let_go()
     return False

@@ -63,14 +63,11 @@ class InsertionConfig:
     # timed out both ways. But in the benchmark at e487d65 (every trial, 5 mm), learned 60 and oracle 84
     # against 52b841f's rows, it lost more than it won (see README): off.
     spiral_fade_inside_m: float = float("inf")
-    # A peg read this far inside the hole that has gone no deeper (by 0.5 mm) for
-    # spiral_let_go_stall_s is let go (spiral_insertion's let_go; inf: never): the fingers hold it
-    # against a wall, and let go it drops in; where it does not read seated then, the hand grips it
-    # again, at most spiral_max_let_gos times. 5 mm in, a peg with 0.25 mm of clearance cannot
-    # lean more than 3 deg.
+    # A spiral that runs out of time with the peg read this far inside the hole lets go of it
+    # (spiral_insertion's let_go; inf: never): the fingers can hold it against a wall, and let go
+    # it drops in; where it does not read seated then, the hand grips it again for the recovery.
+    # 5 mm in, a peg with 0.25 mm of clearance cannot lean more than 3 deg.
     spiral_let_go_in_m: float = 0.005
-    spiral_let_go_stall_s: float = 1.0
-    spiral_max_let_gos: int = 3
     spiral_descend_m_s: float = 0.004
     spiral_timeout_s: float = 120.0  # with back-outs a jammed peg gets retries (60 s: 3 fewer of 9 failures seated)
     # Keep matching the hole's yaw with the arm during the spiral (outlines that fit at any yaw,
