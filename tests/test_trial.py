@@ -592,3 +592,16 @@ def test_the_pears_spiral_gets_its_config(monkeypatch) -> None:
     assert (kw["jam_wiggle_after_s"], kw["jam_wiggle_period_s"]) == (1.5, 2.5)
     assert kw["seated_sure_m"] == 0.0003
     assert kw["yaw_search_rad"] == pytest.approx(np.radians(15.0))
+
+
+def test_a_spiral_out_of_time_with_the_peg_deep_in_the_hole_lets_go_and_the_peg_drops_in() -> None:
+    """The oracle's large circle 1 is a few millimetres into its hole 3 s into the spiral: with a
+    3 s spiral timeout the spiral lets go of it there, it drops to the floor, and the trial ends
+    seated with the hand open, without a recovery."""
+    from tightfit.tasks.insertion import default_config
+
+    cfg = dataclasses.replace(default_config("large_circle"), spiral_timeout_s=3.0)
+    r = run_trial("large_circle", seed=1, tracker="oracle", config=cfg)
+    names = [name for name, _ in r.phases]
+    assert names[-3:] == ["spiral", "let_go", "done"] and "recover" not in names
+    assert r.success and r.depth_mm > 24.0, r
