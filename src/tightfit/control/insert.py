@@ -443,6 +443,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         _align_yaw(ctx, symmetry)
         if _rescan_own_turn(tracker, peg.peg_name, clock):  # and the turns in the hand since
             _align_yaw(ctx, symmetry)
+
         def let_go_in_hole() -> bool:
             # At a spiral timeout: the fingers can hold a peg deep in the hole against a wall; let
             # go, it drops in. Seated so, the hand stays open (closed again, the fingers drew a
