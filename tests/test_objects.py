@@ -336,11 +336,11 @@ def test_a_peg_let_go_12mm_inside_its_hole_drops_to_the_floor(name: str, tilt_de
     the fingers no longer press against a wall."""
     model, data = _peg_in_hole(name)
     adr = model.joint(model.body("peg").jntadr[0]).qposadr[0]
+    z_seated = float(data.qpos[adr + 2])
     data.qpos[adr + 2] += HOLE_DEPTH_M - 0.012
     half = np.radians(tilt_deg) / 2
     data.qpos[adr + 3:adr + 7] = [np.cos(half), np.sin(half), 0.0, 0.0]
     mujoco.mj_forward(model, data)
-    z_seated = data.qpos[adr + 2] - (HOLE_DEPTH_M - 0.012)
     for _ in range(_steps(model, 1.5)):
         mujoco.mj_step(model, data)
     assert data.qpos[adr + 2] - z_seated < 0.3e-3, f"{name} stayed {(data.qpos[adr + 2] - z_seated) * 1e3:.2f} mm up"
