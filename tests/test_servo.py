@@ -282,6 +282,35 @@ def test_spiral_stops_when_seated_and_times_out_otherwise() -> None:
     assert world.clock.now() >= 2.0
 
 
+def test_spiral_goes_down_faster_only_once_the_peg_is_well_into_the_hole() -> None:
+    """A peg sliding freely into the hole seats sooner with descend_inside_m_s; on the rim, before it
+    is descend_inside_in deep, it goes down at descend_m_s either way."""
+    def run(descend_inside_m_s):
+        world = FakeWorld()
+        world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+        ctx = _ctx(world)
+        reached, get = {}, world.get_poses
+
+        def watched():  # ...and the hole has a floor: the peg stops on it, the arm's push does not
+            depth_in = 0.025 - (world.T_world_peg()[2, 3] - world.T_world_hole[2, 3])
+            reached.setdefault(depth_in >= 0.002, world.clock.now())
+            poses = get()
+            poses["peg"].T_world_obj[2, 3] = max(poses["peg"].T_world_obj[2, 3], world.T_world_hole[2, 3])
+            return poses
+
+        world.get_poses = watched
+        t0 = world.clock.now()
+        assert spiral_insertion(ctx, 0.001, timeout_s=20, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
+                                descend_inside_m_s=descend_inside_m_s)
+        return reached[True] - t0, world.clock.now() - t0
+
+    rim_slow, seated_slow = run(None)
+    rim_fast, seated_fast = run(0.010)
+    assert rim_fast == pytest.approx(rim_slow)  # 2.3 mm at 4 mm/s, both
+    # the last 22 mm: 5.5 s at 4 mm/s against 2.2 s at 10 mm/s
+    assert seated_fast < seated_slow - 2.5
+
+
 @pytest.mark.parametrize("fade_inside_m", [np.inf, 0.005])
 def test_spiral_fades_out_in_the_hole_where_its_roll_would_wedge_the_peg(fade_inside_m) -> None:
     """The peg goes down freely into the hole, but more than 10 mm in it wedges while tilted past
@@ -490,6 +519,22 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
         assert seated and depth < 0.001
     else:
         assert not seated and depth >= 0.025
+
+
+@pytest.mark.parametrize("while_hovering", [False, True])
+def test_spiral_searches_yaw_while_a_noisy_reading_keeps_the_peg_hovering(while_hovering) -> None:
+    """As above (read 5 deg off, a swing of 8 deg), and the tracker's xy reading is 1 mm noisy, so
+    the peg hovers over the rim for all of its 30 s hover budget. The search's clock runs through
+    the hover only with yaw_search_while_hovering: the swing is then far enough out to line the
+    peg up soon after it first pushes, and it seats within 70 s (59 s); else the search starts 20 s after
+    that (89 s), and the spiral times out."""
+    world = FakeWorld()
+    _on_the_rim_read_yaw_off(world, np.radians(5.0))
+    world.peg_noise_m = 0.001
+    seated, depth = _yaw_spiral(world, 70, yaw_search_rad=np.radians(8.0), max_hover_s=30.0,
+                                yaw_search_while_hovering=while_hovering)
+    assert seated == while_hovering
+    assert (depth < 0.001) == while_hovering
 
 
 def test_spiral_rescans_a_held_yaw_after_pushing_on_the_rim_and_goes_in_once_it_reads_true() -> None:

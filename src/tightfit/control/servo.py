@@ -225,7 +225,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      grip_point_peg: NDArray | None = None, left_hand_m: float = float("inf"),
                      left_hand_s: float = 2.0, left_hand_windows: int = 3,
                      fade_inside_m: float = float("inf"), let_go: Callable[[], bool] | None = None,
-                     let_go_in_m: float = float("inf")) -> bool:
+                     let_go_in_m: float = float("inf"), descend_inside_m_s: float | None = None,
+                     descend_inside_in_m: float = 0.003, yaw_search_while_hovering: bool = False) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -256,7 +257,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     swings about the tracked alignment, out to +-yaw_search_rad over yaw_search_period_s (the
     tracker cannot always see a near-round outline's yaw in the fingers: traced, pear seeds 1
     and 8 sat on the rim 6-9 deg off for 100 s). The swing stands still once the peg reads
-    yaw_search_in deep.
+    yaw_search_in deep. yaw_search_while_hovering: the search's clock runs while the peg hovers
+    over the rim too, not only while it pushes (hovering, it turns with the wrist): a learned
+    tracker's noisy xy reading keeps a pear hovering for most of its time on the rim (traced,
+    learned pear seed 9: 20 s of pushing took 72 s).
     resume_when_straight: a back-out that began tilted ends, and the push resumes, as soon as the
     peg reads upright (within hover_tilt) while still in the hole; else it pulls on to the rim
     (traced, rectangle seed 4: straightened to 0.4 deg 3 mm in, pulled out, and on the rim it
@@ -299,6 +303,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     in for 250 s, until the timeout), but it also shakes a peg that entered tilted straight (oracle
     triangle 11 crept in without it): in the whole benchmark 5 mm lost more than it won, so
     default_config leaves it at inf (never fades).
+    descend_inside_m_s (None: descend_m_s): the arm's descent rate once the peg reads descend_inside_in
+    deep in the hole (and is not backing out); the push stays bounded by max_preload either way. A peg
+    in the hole slides as fast as the arm takes it down (traced, learned triangle seed 0: the last 25 mm
+    in 6.5 s at 4 mm/s), and on the rim a faster descent would only reach the preload sooner.
     let_go (None: never): at the timeout, where the peg reads at least let_go_in_m inside the
     hole, the spiral returns let_go(): it opens the hand and returns True where the peg, let go,
     reads seated, else it closes the hand on the peg again (False). The fingers can hold a peg
@@ -308,9 +316,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     the fingers closing on a peg stuck in the hole drew it back out, up to 25 mm (traced, oracle
     large circle seed 4, let go after 1 s of going no deeper: a spiral timeout, 64.9 s before).
     """
-    def yaw_swing(pushed_s: float) -> float:
-        # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
-        ts = max(0.0, pushed_s - yaw_search_after_s)
+    def yaw_swing(search_s: float) -> float:
+        # The yaw search's offset from the tracked alignment after search_s on its clock.
+        ts = max(0.0, search_s - yaw_search_after_s)
         return yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
 
     t0 = ctx.clock.now()
@@ -330,7 +338,8 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     coarse_hover_s = 0.0
     yaw_hover_s = 0.0
     yaw_turned = 0.0
-    pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the yaw search's clock)
+    pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the rescans' clock)
+    search_s = 0.0  # the yaw search's clock: pushed_s, or all the time on the rim (yaw_search_while_hovering)
     rescan_at_s = rescan_every_s  # the pushed_s of the next rescan
     low_since = None
     seat_best, t_seat_best = np.inf, t0  # the deepest reading since it first read seated, and when
@@ -426,7 +435,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             coarse_hover_s += action_s
         hover = hover or tilted_hover or coarse_hover
         if yaw_error is not None and np.isfinite(hover_yaw_rad):
-            yaw_off = yaw_error(T_peg, T_hole) - yaw_swing(pushed_s)
+            yaw_off = yaw_error(T_peg, T_hole) - yaw_swing(search_s)
             if not hover and not entered and abs(yaw_off) > hover_yaw_rad and yaw_hover_s < max_hover_s:
                 hover = True
                 yaw_hover_s += action_s
@@ -440,14 +449,18 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             want_down = (depth0 - depth) + max_preload_m - commanded_descent
         # The yaw search's clock runs while the peg is not yet well in (a tracker's millimetre
         # of depth error reads a peg on the rim as "entered": that must not stop the search).
-        if not hover and depth > ctx.hole_depth_m - yaw_search_in_m:
-            pushed_s += action_s
+        if depth > ctx.hole_depth_m - yaw_search_in_m:
+            pushed_s += action_s * float(not hover)
+            search_s += action_s * float(not hover or yaw_search_while_hovering)
         if rescan is not None and not entered and pushed_s >= rescan_at_s:
             rescan_at_s = pushed_s + rescan_every_s
             if rescan() != 0.0:
-                pushed_s, rescan_at_s = 0.0, rescan_every_s
+                pushed_s, search_s, rescan_at_s = 0.0, 0.0, rescan_every_s
                 continue  # act on the poses read afresh
-        dz = float(np.clip(want_down, -descend_m_s * action_s, descend_m_s * action_s))
+        rate = descend_m_s
+        if descend_inside_m_s is not None and not backing_out and depth < ctx.hole_depth_m - descend_inside_in_m:
+            rate = descend_inside_m_s
+        dz = float(np.clip(want_down, -rate * action_s, rate * action_s))
         if backing_out and dz < 0:
             if backout_rise - (depth - backout_depth0) > max_preload_m:
                 dz = 0.0  # the peg is not coming up with the hand: do not pull further
@@ -484,7 +497,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
-            swing = yaw_swing(pushed_s)  # this action's swing (pushed_s has moved on since the hover read it)
+            swing = yaw_swing(search_s)  # this action's swing (search_s has moved on since the hover read it)
             jammed_s = now - t_deeper - jam_wiggle_after_s
             if entered and jammed_s > 0.0:
                 swing += jam_wiggle_rad * np.sin(2 * np.pi * jammed_s / jam_wiggle_period_s)
