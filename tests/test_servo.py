@@ -521,22 +521,6 @@ def test_spiral_searches_yaw_by_touch_where_the_tracker_reads_it_wrong(search_ra
         assert not seated and depth >= 0.025
 
 
-@pytest.mark.parametrize("while_hovering", [False, True])
-def test_spiral_searches_yaw_while_a_noisy_reading_keeps_the_peg_hovering(while_hovering) -> None:
-    """As above (read 5 deg off, a swing of 8 deg), and the tracker's xy reading is 1 mm noisy, so
-    the peg hovers over the rim for all of its 30 s hover budget. The search's clock runs through
-    the hover only with yaw_search_while_hovering: the swing is then far enough out to line the
-    peg up soon after it first pushes, and it seats within 70 s (59 s); else the search starts 20 s after
-    that (89 s), and the spiral times out."""
-    world = FakeWorld()
-    _on_the_rim_read_yaw_off(world, np.radians(5.0))
-    world.peg_noise_m = 0.001
-    seated, depth = _yaw_spiral(world, 70, yaw_search_rad=np.radians(8.0), max_hover_s=30.0,
-                                yaw_search_while_hovering=while_hovering)
-    assert seated == while_hovering
-    assert (depth < 0.001) == while_hovering
-
-
 def test_spiral_rescans_a_held_yaw_after_pushing_on_the_rim_and_goes_in_once_it_reads_true() -> None:
     """As above (the yaw read 5 deg off, no yaw search), but a rescan finds the tracker's yaw
     error: it is called once rescan_every_s of pushing has passed, and then the peg goes in."""

@@ -504,8 +504,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   grip_point_peg=np.array([0.0, 0.0, h]), left_hand_m=config.spiral_left_hand_m,
                                   left_hand_s=config.spiral_left_hand_s, let_go=let_go_in_hole,
                                   let_go_in_m=config.spiral_let_go_in_m,
-                                  descend_inside_m_s=config.spiral_descend_inside_m_s,
-                                  yaw_search_while_hovering=config.spiral_yaw_search_while_hovering)
+                                  descend_inside_m_s=config.spiral_descend_inside_m_s)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

@@ -226,7 +226,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      left_hand_s: float = 2.0, left_hand_windows: int = 3,
                      fade_inside_m: float = float("inf"), let_go: Callable[[], bool] | None = None,
                      let_go_in_m: float = float("inf"), descend_inside_m_s: float | None = None,
-                     descend_inside_in_m: float = 0.003, yaw_search_while_hovering: bool = False) -> bool:
+                     descend_inside_in_m: float = 0.003) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -257,10 +257,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     swings about the tracked alignment, out to +-yaw_search_rad over yaw_search_period_s (the
     tracker cannot always see a near-round outline's yaw in the fingers: traced, pear seeds 1
     and 8 sat on the rim 6-9 deg off for 100 s). The swing stands still once the peg reads
-    yaw_search_in deep. yaw_search_while_hovering: the search's clock runs while the peg hovers
-    over the rim too, not only while it pushes (hovering, it turns with the wrist): a learned
-    tracker's noisy xy reading keeps a pear hovering for most of its time on the rim (traced,
-    learned pear seed 9: 20 s of pushing took 72 s).
+    yaw_search_in deep.
     resume_when_straight: a back-out that began tilted ends, and the push resumes, as soon as the
     peg reads upright (within hover_tilt) while still in the hole; else it pulls on to the rim
     (traced, rectangle seed 4: straightened to 0.4 deg 3 mm in, pulled out, and on the rim it
@@ -316,9 +313,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     the fingers closing on a peg stuck in the hole drew it back out, up to 25 mm (traced, oracle
     large circle seed 4, let go after 1 s of going no deeper: a spiral timeout, 64.9 s before).
     """
-    def yaw_swing(search_s: float) -> float:
-        # The yaw search's offset from the tracked alignment after search_s on its clock.
-        ts = max(0.0, search_s - yaw_search_after_s)
+    def yaw_swing(pushed_s: float) -> float:
+        # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
+        ts = max(0.0, pushed_s - yaw_search_after_s)
         return yaw_search_rad * min(1.0, ts / yaw_search_period_s) * np.sin(2 * np.pi * ts / yaw_search_period_s)
 
     t0 = ctx.clock.now()
@@ -338,8 +335,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     coarse_hover_s = 0.0
     yaw_hover_s = 0.0
     yaw_turned = 0.0
-    pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the rescans' clock)
-    search_s = 0.0  # the yaw search's clock: pushed_s, or all the time on the rim (yaw_search_while_hovering)
+    pushed_s = 0.0  # time spent pushing on the rim, not yet well in (the yaw search's clock)
     rescan_at_s = rescan_every_s  # the pushed_s of the next rescan
     low_since = None
     seat_best, t_seat_best = np.inf, t0  # the deepest reading since it first read seated, and when
@@ -435,7 +431,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             coarse_hover_s += action_s
         hover = hover or tilted_hover or coarse_hover
         if yaw_error is not None and np.isfinite(hover_yaw_rad):
-            yaw_off = yaw_error(T_peg, T_hole) - yaw_swing(search_s)
+            yaw_off = yaw_error(T_peg, T_hole) - yaw_swing(pushed_s)
             if not hover and not entered and abs(yaw_off) > hover_yaw_rad and yaw_hover_s < max_hover_s:
                 hover = True
                 yaw_hover_s += action_s
@@ -449,13 +445,12 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
             want_down = (depth0 - depth) + max_preload_m - commanded_descent
         # The yaw search's clock runs while the peg is not yet well in (a tracker's millimetre
         # of depth error reads a peg on the rim as "entered": that must not stop the search).
-        if depth > ctx.hole_depth_m - yaw_search_in_m:
-            pushed_s += action_s * float(not hover)
-            search_s += action_s * float(not hover or yaw_search_while_hovering)
+        if not hover and depth > ctx.hole_depth_m - yaw_search_in_m:
+            pushed_s += action_s
         if rescan is not None and not entered and pushed_s >= rescan_at_s:
             rescan_at_s = pushed_s + rescan_every_s
             if rescan() != 0.0:
-                pushed_s, search_s, rescan_at_s = 0.0, 0.0, rescan_every_s
+                pushed_s, rescan_at_s = 0.0, rescan_every_s
                 continue  # act on the poses read afresh
         rate = descend_m_s
         if descend_inside_m_s is not None and not backing_out and depth < ctx.hole_depth_m - descend_inside_in_m:
@@ -497,7 +492,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)
-            swing = yaw_swing(search_s)  # this action's swing (search_s has moved on since the hover read it)
+            swing = yaw_swing(pushed_s)  # this action's swing (pushed_s has moved on since the hover read it)
             jammed_s = now - t_deeper - jam_wiggle_after_s
             if entered and jammed_s > 0.0:
                 swing += jam_wiggle_rad * np.sin(2 * np.pi * jammed_s / jam_wiggle_period_s)

@@ -69,8 +69,10 @@ class InsertionConfig:
     # 5 mm in, a peg with 0.25 mm of clearance cannot lean more than 3 deg.
     spiral_let_go_in_m: float = 0.005
     spiral_descend_m_s: float = 0.004
-    # ...and once the peg is 3 mm into the hole (spiral_insertion's descend_inside_m_s; None: as above)
-    spiral_descend_inside_m_s: float | None = None
+    # ...and once the peg is 3 mm into the hole (spiral_insertion's descend_inside_m_s; None: as
+    # above), the push still bounded there. Learned, 12 seeds each, one machine, 10 mm/s against 4:
+    # triangle median 60.0 -> 52.4 s (every seed faster), pear 69.7 -> 70.3 s (7 of 12 faster).
+    spiral_descend_inside_m_s: float | None = 0.010
     spiral_timeout_s: float = 120.0  # with back-outs a jammed peg gets retries (60 s: 3 fewer of 9 failures seated)
     # Keep matching the hole's yaw with the arm during the spiral (outlines that fit at any yaw,
     # circles, are unaffected: their yaw error is 0). Every non-round peg needs it: 1.5 deg of
@@ -81,7 +83,6 @@ class InsertionConfig:
     spiral_yaw_search_rad: float = 0.0
     spiral_yaw_search_after_s: float = 20.0  # ...after this long of pushing on the rim
     spiral_yaw_search_period_s: float = 30.0  # ...out to its full swing over one such period
-    spiral_yaw_search_while_hovering: bool = False  # ...its clock running while it hovers on the rim too
     # A tracker that holds a held peg's poorly seen yaw (the learned one: pear, hexagon) rescans
     # it after this long of pushing on the rim without going in (spiral_insertion's rescan).
     spiral_rescan_every_s: float = 8.0
