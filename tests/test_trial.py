@@ -605,3 +605,45 @@ def test_a_spiral_out_of_time_with_the_peg_deep_in_the_hole_lets_go_and_the_peg_
     names = [name for name, _ in r.phases]
     assert names[-3:] == ["spiral", "let_go", "done"] and "recover" not in names
     assert r.success and r.depth_mm > 24.0, r
+
+
+class _LosesThePegDeepInTheHole(OracleTracker):
+    """The oracle, but once the peg is 10 mm into its hole it reads lost, at its last pose before,
+    until the controller starts the tracker again (initialize): a peg deep in the hole is mostly
+    hidden, behind the fingers too (traced, learned rectangle 9: lost 17 mm in)."""
+
+    def initialize(self, T_world_objs):
+        if getattr(self, "lost_at", None):  # started again after the loss
+            self.started_again = getattr(self, "started_again", []) + [
+                (np.array(T_world_objs[self._peg]), self._gt.T_world_peg(), self._gt.T_world_hole())]
+        super().initialize(T_world_objs)
+
+    def get_poses(self):
+        poses = dict(super().get_poses())
+        self._peg = next(n for n in poses if not n.endswith("_hole"))
+        hole = next(n for n in poses if n.endswith("_hole"))
+        T_hole_peg = np.linalg.inv(poses[hole].T_world_obj) @ poses[self._peg].T_world_obj
+        if not getattr(self, "started_again", None) and (getattr(self, "lost_at", None) or (
+                -0.001 < T_hole_peg[2, 3] < 0.015 and np.hypot(*T_hole_peg[:2, 3]) < 0.002)):
+            self.lost_at = getattr(self, "lost_at", None) or self.clock.now()
+            poses[self._peg] = dataclasses.replace(poses[self._peg], T_world_obj=self._last, lost=True, confidence=0.0)
+        else:
+            self._last = poses[self._peg].T_world_obj.copy()
+        return poses
+
+
+def test_a_peg_lost_deep_in_the_hole_is_let_go_and_the_tracker_starts_again_on_the_floor() -> None:
+    """The oracle's large circle 1, lost 10 mm into its hole: the hand lets go of it, the tracker
+    starts again from its last pose moved down to the hole's floor, reads it seated there, and the
+    trial ends seated with the hand open, without a recovery."""
+    made = []
+    r = run_trial("large_circle", seed=1, tracker="oracle",
+                  tracker_factory=lambda wc: made.append(_LosesThePegDeepInTheHole(wc)) or made[0])
+    names = [name for name, _ in r.phases]
+    assert made[0].lost_at is not None and len(made[0].started_again) == 1
+    assert names[-3:] == ["spiral", "let_go", "done"] and "recover" not in names
+    T_start, T_peg, T_hole = made[0].started_again[0]
+    # started on the floor, on the axis, where the peg (let go 1 s before) has fallen to
+    assert np.linalg.norm(T_start[:3, 3] - T_hole[:3, 3]) < 0.001
+    assert np.linalg.norm(T_peg[:3, 3] - T_hole[:3, 3]) < 0.002
+    assert r.success and r.depth_mm > 24.0, r
