@@ -6,6 +6,8 @@ fake tracker reports the resulting poses. The loops must converge anyway.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -943,3 +945,46 @@ def test_a_spiral_out_of_time_keeps_a_peg_stuck_short_of_let_go_in_m() -> None:
     assert not spiral_insertion(_ctx(world), 0.001, timeout_s=20, amplitude_rad=0.0, period_s=2,
                                 descend_m_s=0.004, let_go=lambda: calls.append(1) or False, let_go_in_m=0.015)
     assert calls == []
+
+
+@pytest.mark.parametrize("lost_at_depth_m, lost_after_s, slid_m, handed_over", [
+    (0.010, 0.5, 0.0, True),     # lost 10 mm in, half a second after an on-axis reading there
+    (0.010, 0.5, 0.006, True),   # ...its estimate slid 6 mm sideways before the loss: the last inside reading counts
+    (0.003, 0.5, 0.0, False),    # lost 3 mm in: not deep enough to let go
+    (0.010, 3.0, 0.006, False),  # the last inside reading 3 s before the loss: too old
+])
+def test_spiral_hands_a_peg_lost_deep_in_the_hole_to_lost_inside(lost_at_depth_m, lost_after_s, slid_m,
+                                                                    handed_over) -> None:
+    """The peg slides into its hole; once it is lost_at_depth in, the tracker's estimate slides
+    slid_m sideways (a peg mostly hidden: traced, learned rectangle 9), and lost_after_s later the
+    tracker loses it. The spiral returns lost_inside(the last reading deep in and on the axis)
+    where that reading is at least let_go_in_m (5 mm) in and recent; else it raises TrackerLost."""
+    world = FakeWorld()
+    world.T_world_hole[:3, 3] = world.T_world_peg()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
+    floor_z = world.T_world_hole[2, 3]
+    clean, since = world.get_poses, [None]
+
+    def losing():
+        poses = clean()
+        T = poses["peg"].T_world_obj
+        T[2, 3] = max(T[2, 3], floor_z + 0.025 - lost_at_depth_m)  # it stops there (a wedge)
+        if T[2, 3] <= floor_z + 0.025 - lost_at_depth_m + 1e-6:
+            since[0] = since[0] or world.clock.now()
+            T[1, 3] += slid_m
+            if world.clock.now() - since[0] > lost_after_s:
+                poses["peg"] = dataclasses.replace(poses["peg"], lost=True, confidence=0.0)
+        return poses
+
+    world.get_poses = losing
+    got = []
+    kwargs = dict(amplitude_rad=0.0, period_s=2, descend_m_s=0.004, let_go_in_m=0.005,
+                  lost_inside=lambda T_hole_peg: got.append(T_hole_peg) or True)
+    if not handed_over:
+        with pytest.raises(TrackerLost):
+            spiral_insertion(_ctx(world), 0.001, timeout_s=30, **kwargs)
+        assert not got
+        return
+    assert spiral_insertion(_ctx(world), 0.001, timeout_s=30, **kwargs)
+    assert len(got) == 1
+    assert got[0][2, 3] == pytest.approx(0.025 - lost_at_depth_m, abs=1e-3)  # the last reading deep in...
+    assert np.hypot(*got[0][:2, 3]) < 0.002  # ...and on the axis, not where the estimate slid to

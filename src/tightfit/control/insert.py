@@ -77,14 +77,10 @@ LET_GO_LOOK_S = 0.1
 LET_GO_HOLD_S = 0.5
 LET_GO_INSIDE_M = 0.002
 LET_GO_UPRIGHT_DEG = 2.0
-# A peg the tracker loses in the spiral, last read at least spiral_let_go_in_m inside the hole, within
-# LET_GO_INSIDE_M of its axis and LOST_INSIDE_TILT_DEG of upright, is let go too. Deep in the hole
-# it is mostly hidden, behind the fingers as well (traced, learned rectangle 9 at e16f3c7: lost 17 mm
-# in, 0.9 deg from upright, still sliding in; the trial ended "tracker lost"). Once it has had
-# LOST_DROP_S to fall, the tracker starts again from the same pose on the floor (its last reading
-# moved down the hole's axis), and the let-go's usual reading decides: a tracker that does not find
-# the peg there loses it again. 5 mm in, 0.25 mm of clearance admits 3 deg of lean.
-LOST_INSIDE_TILT_DEG = 3.0
+# A peg the tracker loses deep in the hole (spiral_insertion's lost_inside) is let go too; once it has
+# had LOST_DROP_S to fall, the tracker starts again from its last inside reading moved down to the
+# hole's floor, and the let-go's usual reading decides (a tracker that does not find it there loses
+# it again).
 LOST_DROP_S = 1.0
 # choice: an IK miss by more than this is distance, not a wrist limit (those miss by 1-6 mm and
 # a large angle; fallen pegs beyond the arm missed by 56-250 mm)
@@ -483,63 +479,49 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             tracker.carry(peg.peg_name, flange_seen)
             return False
 
-        def lost_deep_in_hole() -> NDArray[np.float64] | None:
-            # Where the tracker has just lost the peg last read deep in the hole (see
-            # LOST_INSIDE_TILT_DEG) and can start again: that pose moved down to the floor, else None.
-            last = tracker.get_poses()
-            if not hasattr(tracker, "initialize") or peg.peg_name not in last or peg.hole_name not in last:
-                return None
-            if last[peg.hole_name].lost:
-                return None
-            T_hole = np.asarray(last[peg.hole_name].T_world_obj, dtype=float)
-            T_hp = np.linalg.inv(T_hole) @ np.asarray(last[peg.peg_name].T_world_obj, dtype=float)
-            if (peg.hole_depth_m - T_hp[2, 3] < config.spiral_let_go_in_m or np.hypot(*T_hp[:2, 3]) > LET_GO_INSIDE_M
-                    or _tilt_deg(T_hp) > LOST_INSIDE_TILT_DEG):
-                return None
-            T_hp[:3, 3] = 0.0
-            return T_hole @ T_hp
+        def let_go_lost_in_hole(T_hole_peg: NDArray[np.float64]) -> bool:
+            # The spiral's lost_inside: the peg, last read (hole frame) deep in the hole, moved down to its floor.
+            T_hole = poses_or_raise(tracker, peg.hole_name)[0]
+            T_floor = T_hole_peg.copy()
+            T_floor[:3, 3] = 0.0
+            return let_go_in_hole(T_hole @ T_floor)
 
         log.phase("spiral", clock.now())
         timeout = min(config.spiral_timeout_s, deadline - DEADLINE_MARGIN_S - clock.now())
-        try:
-            seated = spiral_insertion(ctx, config.seated_tol_m, timeout, config.spiral_amplitude_rad,
-                                      config.spiral_period_s, config.spiral_descend_m_s,
-                                      hover_xy_m=config.spiral_hover_xy_m,
-                                      max_hover_s=config.spiral_max_hover_round_s if fits_any_yaw(symmetry)
-                                      else config.spiral_max_hover_s,
-                                      backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
-                                      centring_gain=config.spiral_centring_gain,
-                                      upright_gain_per_s=config.spiral_upright_gain_per_s,
-                                      upright_inside_above_rad=config.spiral_upright_inside_above_rad,
-                                      max_drag_m=config.spiral_max_drag_m,
-                                      grip_command=grasp_cmd, max_grip_offset_rad=config.spiral_max_grip_offset_rad,
-                                      resume_when_straight=config.spiral_resume_when_straight,
-                                      hover_when_tilted=config.spiral_hover_when_tilted,
-                                      hover_yaw_rad=config.spiral_hover_yaw_rad,
-                                      max_yaw_turn_rad=config.spiral_max_yaw_turn_rad,
-                                      yaw_search_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_yaw_search_rad,
-                                      yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
-                                      if config.spiral_yaw_servo else None,
-                                      rescan=lambda: _rescan_own_turn(tracker, peg.peg_name, clock),
-                                      yaw_search_after_s=config.spiral_yaw_search_after_s,
-                                      yaw_search_period_s=config.spiral_yaw_search_period_s,
-                                      rescan_every_s=config.spiral_rescan_every_s,
-                                      jam_wiggle_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_jam_wiggle_rad,
-                                      jam_wiggle_after_s=config.spiral_jam_wiggle_after_s,
-                                      jam_wiggle_period_s=config.spiral_jam_wiggle_period_s,
-                                      fade_inside_m=config.spiral_fade_inside_m,
-                                      coarse_xy_m=config.spiral_coarse_hover_xy_m,
-                                      max_coarse_hover_s=config.spiral_max_coarse_hover_s,
-                                      seated_sure_m=config.seated_sure_m,
-                                      grip_point_peg=np.array([0.0, 0.0, h]), left_hand_m=config.spiral_left_hand_m,
-                                      left_hand_s=config.spiral_left_hand_s, let_go=let_go_in_hole,
-                                      let_go_in_m=config.spiral_let_go_in_m,
-                                      descend_inside_m_s=config.spiral_descend_inside_m_s)
-        except TrackerLost:
-            T_floor = lost_deep_in_hole()
-            if T_floor is None:
-                raise
-            seated = let_go_in_hole(T_floor)
+        seated = spiral_insertion(ctx, config.seated_tol_m, timeout, config.spiral_amplitude_rad,
+                                  config.spiral_period_s, config.spiral_descend_m_s,
+                                  hover_xy_m=config.spiral_hover_xy_m,
+                                  max_hover_s=config.spiral_max_hover_round_s if fits_any_yaw(symmetry)
+                                  else config.spiral_max_hover_s,
+                                  backout_tilt_rad=config.spiral_backout_tilt_rad, stall_s=config.spiral_stall_s,
+                                  centring_gain=config.spiral_centring_gain,
+                                  upright_gain_per_s=config.spiral_upright_gain_per_s,
+                                  upright_inside_above_rad=config.spiral_upright_inside_above_rad,
+                                  max_drag_m=config.spiral_max_drag_m,
+                                  grip_command=grasp_cmd, max_grip_offset_rad=config.spiral_max_grip_offset_rad,
+                                  resume_when_straight=config.spiral_resume_when_straight,
+                                  hover_when_tilted=config.spiral_hover_when_tilted,
+                                  hover_yaw_rad=config.spiral_hover_yaw_rad,
+                                  max_yaw_turn_rad=config.spiral_max_yaw_turn_rad,
+                                  yaw_search_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_yaw_search_rad,
+                                  yaw_error=(lambda T_peg, T_hole: yaw_error_rad(T_peg[:3, :3], T_hole[:3, :3], symmetry))
+                                  if config.spiral_yaw_servo else None,
+                                  rescan=lambda: _rescan_own_turn(tracker, peg.peg_name, clock),
+                                  yaw_search_after_s=config.spiral_yaw_search_after_s,
+                                  yaw_search_period_s=config.spiral_yaw_search_period_s,
+                                  rescan_every_s=config.spiral_rescan_every_s,
+                                  jam_wiggle_rad=0.0 if fits_any_yaw(symmetry) else config.spiral_jam_wiggle_rad,
+                                  jam_wiggle_after_s=config.spiral_jam_wiggle_after_s,
+                                  jam_wiggle_period_s=config.spiral_jam_wiggle_period_s,
+                                  fade_inside_m=config.spiral_fade_inside_m,
+                                  coarse_xy_m=config.spiral_coarse_hover_xy_m,
+                                  max_coarse_hover_s=config.spiral_max_coarse_hover_s,
+                                  seated_sure_m=config.seated_sure_m,
+                                  grip_point_peg=np.array([0.0, 0.0, h]), left_hand_m=config.spiral_left_hand_m,
+                                  left_hand_s=config.spiral_left_hand_s, let_go=let_go_in_hole,
+                                  let_go_in_m=config.spiral_let_go_in_m,
+                                  descend_inside_m_s=config.spiral_descend_inside_m_s,
+                                  lost_inside=let_go_lost_in_hole)
         log.phase("done", clock.now())
         return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from tightfit.control.cartesian import CartesianArm
 from tightfit.control.hand_policy import HandPolicy
-from tightfit.control.tracking import PoseTracker, poses_or_raise
+from tightfit.control.tracking import PoseTracker, TrackerLost, poses_or_raise
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Clock, Hand
 from tightfit.robot.wam import IKError, rot_z
@@ -226,7 +226,9 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
                      left_hand_s: float = 2.0, left_hand_windows: int = 3,
                      fade_inside_m: float = float("inf"), let_go: Callable[[], bool] | None = None,
                      let_go_in_m: float = float("inf"), descend_inside_m_s: float | None = None,
-                     descend_inside_in_m: float = 0.003) -> bool:
+                     descend_inside_in_m: float = 0.003,
+                     lost_inside: Callable[[NDArray], bool] | None = None, lost_inside_xy_m: float = 0.002,
+                     lost_inside_tilt_rad: float = np.radians(3.0), lost_inside_within_s: float = 2.0) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
@@ -304,6 +306,13 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     deep in the hole (and is not backing out); the push stays bounded by max_preload either way. A peg
     in the hole slides as fast as the arm takes it down (traced, learned triangle seed 0: the last 25 mm
     in 6.5 s at 4 mm/s), and on the rim a faster descent would only reach the preload sooner.
+    lost_inside (None: off): where the tracker loses the peg within lost_inside_within_s of a reading
+    at least let_go_in_m inside the hole, within lost_inside_xy of its axis and lost_inside_tilt of
+    upright, the spiral returns lost_inside(that reading, hole frame) instead of raising TrackerLost.
+    Deep in the hole the peg is mostly hidden, behind the fingers too: traced, learned rectangle 9 at
+    e16f3c7 read 16.4 mm in, 1.5 mm off the axis, then slid 4-9 mm sideways in the tracker's estimate
+    (0.2 mm in truth) over 0.7 s, and was lost 17 mm in, still sliding in. 5 mm in, 0.25 mm of
+    clearance admits 3 deg of lean.
     let_go (None: never): at the timeout, where the peg reads at least let_go_in_m inside the
     hole, the spiral returns let_go(): it opens the hand and returns True where the peg, let go,
     reads seated, else it closes the hand on the peg again (False). The fingers can hold a peg
@@ -344,10 +353,19 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     base = np.asarray(ctx.hand.commanded(), dtype=float)
     lo, hi = ctx.hand.actuator_range
     px, py = openhand.ROTATION_PATTERNS["x"], openhand.ROTATION_PATTERNS["y"]
+    last_inside = None  # (time, hole-frame pose) of the last reading deep inside the hole (lost_inside)
     while ctx.clock.now() - t0 < timeout_s:
-        T_peg, T_hole = ctx.poses()
+        try:
+            T_peg, T_hole = ctx.poses()
+        except TrackerLost:
+            if lost_inside is None or last_inside is None or ctx.clock.now() - last_inside[0] > lost_inside_within_s:
+                raise
+            return lost_inside(last_inside[1])
         T_hole_peg = np.linalg.inv(T_hole) @ T_peg
         depth = float(T_hole_peg[2, 3])  # peg bottom above the hole floor
+        if (ctx.hole_depth_m - depth >= let_go_in_m and np.hypot(*T_hole_peg[:2, 3]) < lost_inside_xy_m
+                and T_hole_peg[2, 2] > np.cos(lost_inside_tilt_rad)):
+            last_inside = (ctx.clock.now(), T_hole_peg.copy())
         if np.isfinite(left_hand_m) and ctx.clock.now() - grip_ref_t >= left_hand_s:
             grip = grip_in_flange(T_peg)
             drifting = drifting + 1 if np.linalg.norm(grip - grip_ref) > left_hand_m else 0
