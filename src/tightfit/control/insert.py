@@ -459,9 +459,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             tracker.carry(peg.peg_name, None)
             hand.set_actuators(openhand.OPEN_COMMAND, LET_GO_OPEN_S)
             log.hand_actions += 1
-            if T_hole_floor is not None:
+            start_again = getattr(tracker, "initialize", None)  # a tracker without it stays lost
+            if T_hole_floor is not None and start_again is not None:
                 clock.sleep(LOST_DROP_S)
-                tracker.initialize({peg.peg_name: T_hole_floor})
+                start_again({peg.peg_name: T_hole_floor})
             t_end, seated_since = clock.now() + LET_GO_WAIT_S, None
             while clock.now() < t_end:
                 clock.sleep(LET_GO_LOOK_S)
