@@ -507,6 +507,27 @@ def test_a_scan_answers_only_for_a_clear_dip():
     assert _clear_dip(turns, unjudged) is None
 
 
+def test_a_scan_takes_a_shallow_dip_near_the_held_turn_and_answers_between_candidates():
+    """A sharp dip that beats the held turn by only 6 um is taken where it lies within
+    SCAN_NEAR_TURN_RAD of it (traced, learned pear 2 after the lift: held 1.3 deg off, the curve's
+    bottom at 1 deg); the answer is the parabola's bottom between the candidates."""
+    from tightfit.perception.learned import SCAN_GAIN_M, SCAN_STEP_RAD, _clear_dip, _vertex_offset
+
+    turns = np.radians(np.arange(-20.0, 20.5, 1.0))
+    i = {int(round(d)): n for n, d in enumerate(np.degrees(turns))}
+    # Traced, learned pear seed 2 at 12.2 s (um, -10..+10 deg), the rest of the curve rising on.
+    seen = 1e-6 * np.array([1509, 1385, 1266, 1140, 1016, 894, 776, 657, 553, 471, 421, 415, 446, 512, 603, 713,
+                            833, 954, 1080, 1209, 1343], dtype=float)
+    curve = np.concatenate([seen[0] + 120e-6 * np.arange(10, 0, -1), seen, seen[-1] + 120e-6 * np.arange(1, 11)])
+    assert curve[i[0]] - curve[i[1]] < SCAN_GAIN_M  # shallow
+    assert _clear_dip(turns, curve) == i[1]
+    offset = _vertex_offset(curve, i[1])
+    assert -0.5 < offset < 0.0  # its bottom lies between 0 and 1 deg, nearer 1
+    v = 1000e-6 + 30e-6 * np.abs(np.degrees(turns) - 2.3)  # a V with its bottom at 2.3 deg
+    k = _clear_dip(turns, v)
+    assert k == i[2] and np.degrees(turns[k] + _vertex_offset(v, k) * SCAN_STEP_RAD) == pytest.approx(2.3, abs=0.25)
+
+
 def _learned_tracker_turned_about_the_peg_axis(wc, peg_name: str, deg: float):
     """A learned tracker on the workcell started with the peg turned `deg` about its own axis
     (the hole at its true pose); with the models, the true peg pose and its yaw error (deg)."""

@@ -82,6 +82,11 @@ SCAN_GAIN_M = 0.00002
 # -15 taken, 18 deg off after it) and a smooth half with the true dip; the whole curve's median hid it.
 SCAN_ROUGH_FACTOR = 3.0
 SCAN_ROUGH_WINDOW = 5
+# A sharp dip within SCAN_NEAR_TURN_RAD of the held turn is taken without SCAN_GAIN_M: near its
+# bottom the curve rises slowly (traced, learned pear seeds 2 and 4: held 1.3 deg off, the dip at
+# 1 deg beat the held turn by 6-10 um), and a turn that near is what the fingers and the rim give
+# a held pear unseen; a far one still needs the gain.
+SCAN_NEAR_TURN_RAD = float(np.radians(3.0))
 RESIDUAL_CLIP_M = 0.004
 # A held peg that is not round, whose own turn the view does fix (so it is not held: the triangle,
 # the rectangle), is scanned the same way on request where its depth agreement has stayed low: the
@@ -316,9 +321,17 @@ class LearnedTracker(Tracker):
                                                     and _sharp_dip(turns, r, best))
         if k is None:
             return 0.0
-        s.T_cam_obj = poses[k]
+        # Between the candidates: the bottom of the parabola through the dip and its neighbours
+        # (traced, the six scans of learned pear seeds 2 and 4: 0.35 deg off on average at the
+        # best candidate, 0.26 at the parabola's bottom).
+        frac = _vertex_offset(r, k) * SCAN_STEP_RAD
+        T = _turned(poses[k], m, frac)
+        for _ in range(2):
+            T, _, _ = icp_step(self._icp_renderer, m, T, frame, K, tol_m=POLISH_TOL_M, others=others,
+                               hold_weak_turn=1.0)
+        s.T_cam_obj = T
         s.velocity_m_s = None
-        return float(turns[k])
+        return float(turns[k] + frac)
 
     def _bounded_step(self, name: str, T_pred: NDArray, T_icp: NDArray, T_start: NDArray, win, o_d: NDArray) -> NDArray:
         """ICP's answer moved further than an object moves in a frame: go the bounded step toward
@@ -354,7 +367,8 @@ def depth_residual(rendered_depth: NDArray, observed_depth: NDArray, clip_m: flo
 def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     """The index of a scan's best turn where it is a clear dip, else None: the run of candidates
     around the best that stay within SCAN_NEAR_M of it spans at most SCAN_SHARP_RAD and touches
-    neither end of the scan, the best beats the held turn (the middle) by SCAN_GAIN_M and stands
+    neither end of the scan, the best beats the held turn (the middle) by SCAN_GAIN_M (unless
+    it lies within SCAN_NEAR_TURN_RAD of it) and stands
     out of the curve's roughness (SCAN_ROUGH_FACTOR), and no other candidate as good, and standing
     out of its own roughness too, lies nearer the held turn (the hand turns a peg a few degrees, so
     the nearer of two dips is the likelier; the farther alone is no reason to doubt the nearer:
@@ -365,7 +379,9 @@ def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     where the truth was 13.4 and 8.7 (it had said nothing, and the spiral timed out twice)."""
     r = np.asarray(residuals, dtype=float)
     k, k0 = int(np.argmin(r)), len(r) // 2
-    if k == k0 or not np.isfinite(r[k]) or r[k0] - r[k] < SCAN_GAIN_M:
+    if k == k0 or not np.isfinite(r[k]):
+        return None
+    if r[k0] - r[k] < SCAN_GAIN_M and abs(turns[k]) > SCAN_NEAR_TURN_RAD + 1e-9:
         return None
     if not _sharp_dip(turns, r, k):
         return None
@@ -375,6 +391,17 @@ def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     if any(abs(turns[j]) < abs(turns[k]) and _stands_out(r, int(j)) for j in elsewhere):
         return None
     return k
+
+
+def _vertex_offset(r: NDArray, k: int) -> float:
+    """Where the parabola through candidates k-1, k, k+1 has its bottom, in steps from k (within
+    half a step; 0 where a neighbour is missing or the three are not convex)."""
+    if k == 0 or k == len(r) - 1 or not np.all(np.isfinite(r[k - 1:k + 2])):
+        return 0.0
+    curve = r[k - 1] - 2 * r[k] + r[k + 1]
+    if curve <= 0:
+        return 0.0
+    return float(np.clip(0.5 * (r[k - 1] - r[k + 1]) / curve, -0.5, 0.5))
 
 
 def _near_run(r: NDArray, k: int) -> tuple[int, int]:

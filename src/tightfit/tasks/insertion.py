@@ -108,9 +108,9 @@ class InsertionConfig:
     # seldom reads both centred to 0.1 mm and upright to 1.5 deg, and its budget ran out hovering
     # while the peg wandered over the top face (traced, seeds 0, 2, 7, 10). Learned, 12 seeds, one
     # machine, 20 -> 10 s: small circle 12/12 both, median 66.7 -> 55.3 s; large circle 12/12 both,
-    # 49.4 -> 48.5 s. Not for outlines with corners: pushed sooner on the rim, a corner catches and
-    # turns them in the fingers (learned pear 4 and triangle 11 slipped, pear 9 timed out: 10/12 and
-    # 9/12 against 11/12 and 10/12), but for the rectangle, in default_config.
+    # 49.4 -> 48.5 s. Not for the triangle: pushed sooner on the rim, a corner catches and turns it
+    # in the fingers (learned triangle 11 slipped: 9/12 against 10/12, at 142446e); the rectangle and
+    # the pear push after 10 s too, in default_config.
     spiral_max_hover_round_s: float = 10.0
     spiral_backout_tilt_rad: float = np.radians(4.0)  # an entered peg tilted past this backs out
     # A back-out that began tilted stops once the peg reads upright inside the hole, and pushes on
@@ -182,9 +182,15 @@ def default_config(task: str = "large_circle") -> InsertionConfig:
         # triangle 4 and rectangle 7 timed out, which insert without (198.8 and 225.5 s).
         # Where the scan after the lift pins its yaw down nowhere, it is looked at from 60 deg of
         # wrist either way (learned seeds 9-11 held 4.2-7.6 deg off; see insert's _look_for_own_turn).
+        # It pushes after 10 s of hovering on the rim, as the round pegs do: the spiral's tendon pattern
+        # swings its bottom round 0.3-1.3 mm, so it seldom reads within 0.1 mm and hovers its budget out
+        # (traced, oracle pear seeds 0-11: 3-26 s of hovering, then in at once once pushed). Oracle, 12
+        # seeds, one machine, 20 -> 10 s: 12/12 both, median 52.1 -> 41.3 s (seed 4 55.2 -> 72.0, the
+        # rest the same or sooner). Learned: 12/12 -> 11/12 (seed 9 timed out), median 70.3 -> 56.1 s;
+        # with the rescan's near dips taken as well (perception.learned.SCAN_NEAR_TURN_RAD) 12/12, 52.6 s.
         return InsertionConfig(spiral_yaw_search_rad=np.radians(15.0), spiral_max_yaw_turn_rad=np.radians(10.0),
                                spiral_hover_yaw_rad=float("inf"), spiral_jam_wiggle_rad=float(np.radians(0.6)),
-                               own_turn_views_deg=(60.0, -60.0))
+                               own_turn_views_deg=(60.0, -60.0), spiral_max_hover_s=10.0)
     if task == "rectangle":
         # Along pi_1 the two fingers meet the 30 mm end face near its corners and one slips off;
         # across the narrow axis they share a 50 mm face (oracle, 12 seeds: 7/12 against 5/12).
