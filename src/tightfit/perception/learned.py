@@ -367,9 +367,9 @@ def depth_residual(rendered_depth: NDArray, observed_depth: NDArray, clip_m: flo
 def _clear_dip(turns: NDArray, residuals: NDArray) -> int | None:
     """The index of a scan's best turn where it is a clear dip, else None: the run of candidates
     around the best that stay within SCAN_NEAR_M of it spans at most SCAN_SHARP_RAD and touches
-    neither end of the scan, the best beats the held turn (the middle) by SCAN_GAIN_M (unless
-    it lies within SCAN_NEAR_TURN_RAD of it) and stands
-    out of the curve's roughness (SCAN_ROUGH_FACTOR), and no other candidate as good, and standing
+    neither end of the scan, the best beats the held turn (the middle) by SCAN_GAIN_M (unless it
+    lies within SCAN_NEAR_TURN_RAD of it) and stands out of the curve's roughness
+    (SCAN_ROUGH_FACTOR), and no other candidate as good, and standing
     out of its own roughness too, lies nearer the held turn (the hand turns a peg a few degrees, so
     the nearer of two dips is the likelier; the farther alone is no reason to doubt the nearer:
     traced, learned pear seed 1 over the hole, 5.0 deg off, a sharp dip at 5 and a second basin at
