@@ -303,12 +303,17 @@ class LearnedTracker(Tracker):
         frame = self._latest_frame()
         others = [(n, o.T_cam_obj) for n, o in self._state.items() if n != name]
         turns = np.arange(-SCAN_SPAN_RAD, SCAN_SPAN_RAD + 1e-9, SCAN_STEP_RAD)
-        poses, residuals = [], []
-        for a in turns:
-            T = _turned(s.T_cam_obj, m, float(a))
+
+        def turned_and_refined(T: NDArray, angle_rad: float) -> NDArray:
+            T = _turned(T, m, angle_rad)
             for _ in range(2):  # the other directions follow the candidate turn (held: ratio 1.0)
                 T, _, _ = icp_step(self._icp_renderer, m, T, frame, K, tol_m=POLISH_TOL_M, others=others,
                                    hold_weak_turn=1.0)
+            return T
+
+        poses, residuals = [], []
+        for a in turns:
+            T = turned_and_refined(s.T_cam_obj, float(a))
             _, d, win = self._icp_renderer.render(name, T, K)
             _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d.shape[0])
             poses.append(T)
@@ -325,11 +330,7 @@ class LearnedTracker(Tracker):
         # (traced, the six scans of learned pear seeds 2 and 4: 0.35 deg off on average at the
         # best candidate, 0.26 at the parabola's bottom).
         frac = _vertex_offset(r, k) * SCAN_STEP_RAD
-        T = _turned(poses[k], m, frac)
-        for _ in range(2):
-            T, _, _ = icp_step(self._icp_renderer, m, T, frame, K, tol_m=POLISH_TOL_M, others=others,
-                               hold_weak_turn=1.0)
-        s.T_cam_obj = T
+        s.T_cam_obj = turned_and_refined(poses[k], frac)
         s.velocity_m_s = None
         return float(turns[k] + frac)
 
