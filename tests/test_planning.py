@@ -32,6 +32,7 @@ def test_table_and_boxes_make_states_invalid() -> None:
 
 def test_plan_around_a_wall_is_collision_free_and_timed() -> None:
     q_goal = KIN.ik(_down([0.5, 0.35, 0.4]), q_init=Q_READY)
+    # Too tall to lift the hand over within LIFT_OVER_HEIGHTS_M: RRTConnect searches.
     wall = Box(T_world_box=_down([0.55, 0.17, 0.35]), half_size_m=np.array([0.12, 0.02, 0.12]))
     planner = JointPlanner(KIN, PlanningScene(boxes=[wall]))
     path = planner.plan(Q_READY, q_goal, time_limit_s=2.0)
@@ -41,6 +42,22 @@ def test_plan_around_a_wall_is_collision_free_and_timed() -> None:
     fine = np.concatenate([np.linspace(a, b, 10) for a, b in zip(path[:-1], path[1:])])
     assert all(planner.is_valid(q) for q in fine)
     assert planner.last_planning_time_s > 0  # measured; speed targets live in benchmarks
+
+
+def test_a_low_block_between_the_ends_is_cleared_by_going_up_across_and_down() -> None:
+    q_goal = KIN.ik(_down([0.5, 0.35, 0.4]), q_init=Q_READY)
+    block = Box(T_world_box=_down([0.55, 0.17, 0.20]), half_size_m=np.array([0.12, 0.02, 0.12]))
+    planner = JointPlanner(KIN, PlanningScene(boxes=[block]))
+    assert not planner.is_valid(0.5 * (Q_READY + q_goal))  # the straight move would hit it
+    path = planner.plan(Q_READY, q_goal)
+    np.testing.assert_array_equal(path, planner.plan(Q_READY, q_goal))  # no sampling: repeats
+    np.testing.assert_allclose(path[[0, -1]], [Q_READY, q_goal], atol=1e-9)
+    fine = np.concatenate([np.linspace(a, b, 10) for a, b in zip(path[:-1], path[1:])])
+    assert all(planner.is_valid(q) for q in fine)
+    heights = np.array([KIN.fk(q)[2, 3] for q in path])
+    # Up from 0.40 m to the first height in LIFT_OVER_HEIGHTS_M that clears (0.05 m does not).
+    assert heights.max() == pytest.approx(0.50, abs=1e-3)
+    assert np.all(np.diff(heights[: len(path) // 3]) > 0)  # the first of three legs only rises
 
 
 def test_goal_in_collision_is_refused() -> None:

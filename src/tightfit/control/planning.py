@@ -34,6 +34,8 @@ SIMPLIFY_STEPS = 40  # shortcut attempts: more buys little and costs Python coll
 INTERPOLATED_STATES = 40
 SEGMENT_CHECK_STEP_RAD = 0.02  # collision checks along a straight move: at most this far apart (rad)
 SEARCH_CHECK_STEP_RAD = 0.005  # ... and along the sampling planner's edges (joint-space distance)
+# Up, across and down, tried before the search: the flange rises this far over the higher end.
+LIFT_OVER_HEIGHTS_M = (0.05, 0.10, 0.20)
 
 
 class PlanningError(RuntimeError):
@@ -138,6 +140,9 @@ class JointPlanner:
                 raise PlanningError(f"{name} configuration is in collision or outside the joint limits")
         if self._segment_valid(q_start, q_goal):  # the common case near the task: no search needed
             return np.linspace(q_start, q_goal, INTERPOLATED_STATES)
+        lifted = self._lift_over(q_start, q_goal)
+        if lifted is not None:
+            return lifted
         ss = og.SimpleSetup(self.space)
         ss.setStateValidityChecker(lambda s: bool(self.is_valid(np.array([s[i] for i in range(DOF)]))))
         start, goal = self.space.allocState(), self.space.allocState()
@@ -159,6 +164,30 @@ class JointPlanner:
         simplifier.ropeShortcutPath(path)
         path.interpolate(INTERPOLATED_STATES)
         return np.array([[path.getState(k)[i] for i in range(DOF)] for k in range(path.getStateCount())])
+
+    def _lift_over(self, q_start: NDArray[np.float64], q_goal: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """Straight up from the start, across, straight down to the goal (each leg a straight joint
+        segment), or None where no height in LIFT_OVER_HEIGHTS_M clears the scene. A held peg
+        hanging beside the hole's block after a recovery's rise grazed the block on the straight
+        move, and RRTConnect then spent 0.47 s finding what this finds in milliseconds (traced,
+        learned pear seed 9's set-down)."""
+        ends = [(q, self.kin.fk(q)) for q in (q_start, q_goal)]
+        top = max(T[2, 3] for _, T in ends)
+        for rise in LIFT_OVER_HEIGHTS_M:
+            vias = []
+            for q, T in ends:
+                T_up = T.copy()
+                T_up[2, 3] = top + rise
+                try:
+                    vias.append(self.kin.ik(T_up, q_init=q))
+                except IKError:
+                    break
+            else:
+                legs = list(zip([q_start, *vias], [*vias, q_goal]))
+                if all(self._segment_valid(a, b) for a, b in legs):
+                    n = max(2, INTERPOLATED_STATES // len(legs))
+                    return np.concatenate([np.linspace(a, b, n)[k > 0:] for k, (a, b) in enumerate(legs)])
+        return None
 
     def _segment_valid(self, a: NDArray, b: NDArray) -> bool:
         n = max(2, int(np.ceil(np.max(np.abs(b - a)) / SEGMENT_CHECK_STEP_RAD)))
