@@ -1,4 +1,5 @@
-"""Insertion benchmark in the paper's Table I format: 12 seeds x 5 pegs per tracker.
+"""Insertion benchmark in the paper's Table I format: 12 seeds x 5 pegs per tracker, and for each
+tracker the same seeds of a user's outline (a hexagon) and of the large circle at 0.1 mm clearance.
 
 Run: `.venv/bin/python benchmarks/insertion.py [--trackers oracle,learned] [--seeds 12] [--first-seed 0]`.
 Trials run in 2 worker processes; every finished trial is appended to
@@ -102,9 +103,18 @@ def summarise(rows: list[dict]) -> dict:
     return out
 
 
+def _extra_summary(rows: list[dict]) -> dict:
+    """Successes, trials and the median task time of the inserted ones (None where none was)."""
+    ok = [r["total_s"] for r in rows if r["success"]]
+    return {"success": len(ok), "trials": len(rows),
+            "total_s_median": round(float(np.median(ok)), 2) if ok else None,
+            "planning_s_max": round(max((r["planning_s"] for r in rows), default=0.0), 3)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--trackers", default="oracle,learned", help="first one also runs the hexagon and 0.1 mm rows")
+    ap.add_argument("--trackers", default="oracle,learned",
+                    help="each also runs the hexagon (a user's outline) and the large circle at 0.1 mm")
     ap.add_argument("--seeds", type=int, default=12)
     ap.add_argument("--first-seed", type=int, default=0,
                     help="seeds first-seed ... first-seed + seeds - 1; other than 0, the trials and the summary go to "
@@ -125,12 +135,11 @@ def main() -> None:
         return
     # Seed by seed across the pegs, so that a run cut short still covers every peg.
     jobs = []
-    for k, t in enumerate(trackers):
+    for t in trackers:
         jobs += [{"tracker": t, "task": task, "seed": s, "clearance_m": 0.25e-3}
                  for s in seeds for task in TASKS]
-        if k == 0:
-            jobs += [{"tracker": t, "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in seeds]
-            jobs += [{"tracker": t, "task": "large_circle", "seed": s, "clearance_m": 0.1e-3} for s in seeds]
+        jobs += [{"tracker": t, "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in seeds]
+        jobs += [{"tracker": t, "task": "large_circle", "seed": s, "clearance_m": 0.1e-3} for s in seeds]
     done = {}
     if trials_file.exists():
         for line in trials_file.read_text().splitlines():
@@ -171,12 +180,12 @@ def main() -> None:
         # (the clock of this run also holds the other trackers' trials and any resumed ones).
         result.setdefault("wall_min_of_the_trials_on_workers", {})[t] = round(
             sum(r["wall_s"] for r in main_rows) / args.workers / 60, 1)
-    hexa = [r for r in rows if r["task"] == "hexagon"]
-    result["user_outline"] = {"name": "hexagon", "tracker": trackers[0], "success": sum(r["success"] for r in hexa),
-                              "trials": len(hexa)}
-    tight = [r for r in rows if r["clearance_m"] == 0.1e-3]
-    result["clearance_0_1mm"] = {"object": "large_circle", "tracker": trackers[0],
-                                 "success": sum(r["success"] for r in tight), "trials": len(tight)}
+    # The first tracker's figures at the top (the fields of BENCHMARKS.md), every tracker's beside them.
+    for key, label, picks in (("user_outline", {"name": "hexagon"}, lambda r: r["task"] == "hexagon"),
+                              ("clearance_0_1mm", {"object": "large_circle"}, lambda r: r["clearance_m"] == 0.1e-3)):
+        by_tracker = {t: _extra_summary([r for r in rows if r["tracker"] == t and picks(r)]) for t in trackers}
+        result[key] = {**label, "tracker": trackers[0], "success": by_tracker[trackers[0]]["success"],
+                       "trials": by_tracker[trackers[0]]["trials"], "by_tracker": by_tracker}
     path = write_result(name, result)
     print(f"wrote {path}")
     print(f"wrote {plot_table(result, trackers, path.with_suffix('.png'))}")
