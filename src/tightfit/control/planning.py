@@ -169,8 +169,8 @@ class JointPlanner:
         """Straight up from the start, across, straight down to the goal (each leg a straight joint
         segment), or None where no height in LIFT_OVER_HEIGHTS_M clears the scene. A held peg
         hanging beside the hole's block after a recovery's rise grazed the block on the straight
-        move, and RRTConnect then spent 0.47 s finding a way round; this found one in 0.04 s (traced,
-        learned pear seed 9's set-down)."""
+        move, and RRTConnect then spent 0.47 s finding a way round; with this first, the whole trial
+        planned in 0.04 s (traced, learned pear seed 9's set-down)."""
         ends = [(q, self.kin.fk(q)) for q in (q_start, q_goal)]
         top = max(T[2, 3] for _, T in ends)
         for rise in LIFT_OVER_HEIGHTS_M:
