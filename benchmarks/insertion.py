@@ -96,19 +96,12 @@ def summarise(rows: list[dict]) -> dict:
                 fails[key] = fails.get(key, 0) + 1
         out[task] = {"success": len(ok), "trials": len(rs),
                      "planning_s_mean": round(float(plan.mean()), 3), "planning_s_std": round(float(plan.std()), 3),
+                     "planning_s_max": round(float(plan.max()), 3),  # the target is a trial's
                      "total_s_mean": round(float(np.mean(tot)), 2), "total_s_std": round(float(np.std(tot)), 2),
                      "total_s_median": round(float(np.median(tot)), 2),
                      "hand_actions_mean": round(float(np.mean(acts)), 1), "hand_actions_std": round(float(np.std(acts)), 1),
                      "phase_s_median": phase_seconds(ok), "failures": fails}
     return out
-
-
-def _extra_summary(rows: list[dict]) -> dict:
-    """Successes, trials and the median task time of the inserted ones (None where none was)."""
-    ok = [r["total_s"] for r in rows if r["success"]]
-    return {"success": len(ok), "trials": len(rows),
-            "total_s_median": round(float(np.median(ok)), 2) if ok else None,
-            "planning_s_max": round(max((r["planning_s"] for r in rows), default=0.0), 3)}
 
 
 def main() -> None:
@@ -181,10 +174,12 @@ def main() -> None:
         result.setdefault("wall_min_of_the_trials_on_workers", {})[t] = round(
             sum(r["wall_s"] for r in main_rows) / args.workers / 60, 1)
     # The first tracker's figures at the top (the fields of BENCHMARKS.md), every tracker's beside them.
-    for key, label, picks in (("user_outline", {"name": "hexagon"}, lambda r: r["task"] == "hexagon"),
-                              ("clearance_0_1mm", {"object": "large_circle"}, lambda r: r["clearance_m"] == 0.1e-3)):
-        by_tracker = {t: _extra_summary([r for r in rows if r["tracker"] == t and picks(r)]) for t in trackers}
-        result[key] = {**label, "tracker": trackers[0], "success": by_tracker[trackers[0]]["success"],
+    for key, label, task, clearance_m in (("user_outline", "name", "hexagon", 0.25e-3),
+                                          ("clearance_0_1mm", "object", "large_circle", 0.1e-3)):
+        by_tracker = {t: summarise([r for r in rows if r["tracker"] == t and r["task"] == task
+                                    and r["clearance_m"] == clearance_m]).get(task, {"success": 0, "trials": 0})
+                      for t in trackers}
+        result[key] = {label: task, "tracker": trackers[0], "success": by_tracker[trackers[0]]["success"],
                        "trials": by_tracker[trackers[0]]["trials"], "by_tracker": by_tracker}
     path = write_result(name, result)
     print(f"wrote {path}")
