@@ -13,7 +13,7 @@ from tightfit.perception.models import ObjectModel
 from tightfit.perception.pointcloud import backproject, open3d, to_o3d, transform
 from tightfit.perception.render import CropWindow, PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import inv, make_T, so3_exp, so3_log
-from tightfit.perception.tracker import Tracker, depth_agreement, occluded_fraction
+from tightfit.perception.tracker import STATIC_WINDOW, Tracker, depth_agreement, occluded_fraction
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 ICP_MAX_CORRESPONDENCE_M = 0.01
@@ -25,14 +25,17 @@ MIN_AGREEMENT = 0.3
 class ICPTracker(Tracker):
     """Frame-to-model point-to-plane ICP on depth alone.
 
-    pixel_aligned: the model is rendered on the camera's own pixel grid (see PriorRenderer)
-    instead of at render_px across the window, resampled (an option, off by default)."""
+    pixel_aligned: every model is rendered on the camera's own pixel grid (see PriorRenderer)
+    instead of at render_px across the window, resampled (an option, off by default);
+    static_pixel_aligned (default on): the static ones only, as in LearnedTracker."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel], render_px: int = 96,
-                 stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = None,
-                 pixel_aligned: bool = False) -> None:
+                 stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = STATIC_WINDOW,
+                 pixel_aligned: bool = False, static_pixel_aligned: bool = True) -> None:
         super().__init__(camera, clock, models, static, static_window)
         self.renderer = PriorRenderer(models, crop_px=render_px, pixel_aligned=pixel_aligned)
+        self._static_renderer = (PriorRenderer(models, crop_px=render_px, pixel_aligned=True)
+                                 if static and static_pixel_aligned and not pixel_aligned else self.renderer)
         self.stride = stride
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
@@ -40,11 +43,12 @@ class ICPTracker(Tracker):
         out = {}
         for name, T_prev in T_cam_prev.items():
             others = [(n, T) for n, T in T_cam_prev.items() if n != name]
-            T_new, fitness, agree = icp_step(self.renderer, self.models[name], T_prev, frame, K, self.stride,
+            renderer = self._static_renderer if name in self.static else self.renderer
+            T_new, fitness, agree = icp_step(renderer, self.models[name], T_prev, frame, K, self.stride,
                                              others=others, remap_degenerate=self.is_carried(name))
             ok = bool(fitness >= MIN_FITNESS and agree >= MIN_AGREEMENT)
             if ok and name in self.static and self.static_hold_hidden is not None:
-                view = _render_in_view(self.renderer, self.models[name], T_prev, K)
+                view = _render_in_view(renderer, self.models[name], T_prev, K)
                 if view is not None:
                     win, d_model = view
                     _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])

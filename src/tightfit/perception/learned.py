@@ -22,17 +22,18 @@ from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
 from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import apply_delta, delta_between
 from tightfit.perception.synthetic import _rel
-from tightfit.perception.tracker import Tracker, depth_agreement, occluded_fraction
+from tightfit.perception.tracker import STATIC_WINDOW, Tracker, depth_agreement, occluded_fraction
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
 # The depth-only network (network.TrackNet inputs="depth"), an option beside the default.
 DEPTH_WEIGHTS = DEFAULT_WEIGHTS.parents[1] / "tracker_depth" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
-# The ICP polish renders the model at this crop size, or with pixel_aligned (an option, off) at one
-# render pixel per camera pixel. Resampled, a silhouette aliases against the camera's pixels, and a
-# direction only the silhouette fixes settled a fraction of a pixel off: rectangle seed 9's hole
-# 0.33 mm on a noiseless view; aligned, 0.000 (tests/test_perception.py).
+# The ICP polish renders the model at this crop size, or pixel-aligned (static objects by default,
+# every object with pixel_aligned) at one render pixel per camera pixel. Resampled, a silhouette
+# aliases against the camera's pixels, and a direction only the silhouette fixes settled a fraction
+# of a pixel off: rectangle seed 9's hole 0.33 mm on a noiseless view; aligned, 0.000
+# (tests/test_perception.py). A static object is refined at 6 Hz only, so its larger render costs little.
 ICP_RENDER_PX = 96
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: the network's answer is kept over ICP's only if the depth agrees with it better by this
@@ -131,8 +132,9 @@ class LearnedTracker(Tracker):
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
-                 smooth_gain: float | None = None, static_window: int | None = None,
-                 pixel_aligned: bool = False, weak_slide_ratio: float = 0.0) -> None:
+                 smooth_gain: float | None = None, static_window: int | None = STATIC_WINDOW,
+                 pixel_aligned: bool = False, weak_slide_ratio: float = 0.0,
+                 static_pixel_aligned: bool = True) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -143,8 +145,9 @@ class LearnedTracker(Tracker):
         network, re-rendered at the new pose, gives the rotation (its translation is not used).
         smooth_gain: None (default) smooths noise-sized moves of the round (axis-symmetric) objects
         with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
-        pixel_aligned: the polish renders on the camera's own pixel grid instead of resampled to
-        ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion status).
+        pixel_aligned: the polish of every object renders on the camera's own pixel grid instead of
+        resampled to ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion
+        status); static_pixel_aligned (default on): that of the static objects only.
         weak_slide_ratio (an option, 0: off): on a held peg that is not round, the slides the visible
         surface fixes poorly (under 10 % of the best one) are pulled toward the carried prediction, a
         prior of this weight beside ICP's measurement (icp._weak_slides_damped). At 0.02 the carried
@@ -187,6 +190,9 @@ class LearnedTracker(Tracker):
         self.renderer = PriorRenderer(models)
         self._icp_renderer = (PriorRenderer(models, crop_px=ICP_RENDER_PX, pixel_aligned=pixel_aligned)
                               if icp_polish else None)
+        self._static_icp_renderer = (PriorRenderer(models, crop_px=ICP_RENDER_PX, pixel_aligned=True)
+                                     if icp_polish and static and static_pixel_aligned and not pixel_aligned
+                                     else self._icp_renderer)
         # The depth agreement of each held object's last frames (see RESCAN_BELOW_AGREEMENT).
         self._held_agreement = {m.name: deque(maxlen=RESCAN_AGREEMENT_FRAMES) for m in models}
 
@@ -243,7 +249,8 @@ class LearnedTracker(Tracker):
                 # this, large and small circle seed 0 failed). On a prism the frozen directions
                 # included the tilt the fingers gave it, which the prediction does not know (a
                 # triangle seen at 8 deg of 25; insertion triangle 1/12 with it, 7/12 without).
-                T_icp, _, _ = icp_step(self._icp_renderer, self.models[name], T, frame, K,
+                T_icp, _, _ = icp_step(self._static_icp_renderer if name in self.static else self._icp_renderer,
+                                       self.models[name], T, frame, K,
                                        tol_m=POLISH_TOL_M, others=others, keep_start=True,
                                        remap_degenerate=self.is_carried(name) and self.models[name].axis_symmetric,
                                        rivals=[] if T is T_pred else [T_pred],
