@@ -776,24 +776,26 @@ def test_icp_tracking_of_a_noiseless_static_peg_and_hole_is_unbiased(monkeypatch
     assert max(errors_mm(0)) > 0.2  # the test sees the bias it guards against
 
 
-def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias():
+@pytest.mark.parametrize("tracker", ["learned", "icp"])
+def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias(tracker):
     """Rectangle seed 9's hole faces the camera with a long side: only the silhouette edges fix
-    its slide along that side. Tracked from its true pose on a noiseless view, it stays put when
-    the polish renders on the camera's pixel grid (pixel_aligned, an option). Resampled to 96 px over the
-    window's ~112 camera pixels it settled 0.33 mm off after 2 s, along the hole's own y (traced
-    2026-12-20): the test sees the bias it guards against."""
+    its slide along that side. Tracked from its true pose on a noiseless view, it stays put: a
+    static object's polish renders on the camera's pixel grid (static_pixel_aligned, the default).
+    Resampled to 96 px over the window's ~112 camera pixels it settled 0.33 mm off after 2 s, along
+    the hole's own y (traced 2026-12-20): the test sees the bias it guards against."""
     from tightfit.experiments.trial import track_every_frame
-    from tightfit.perception import learned
+    from tightfit.perception import icp, learned
     from tightfit.sim.tracking_models import workcell_models
     from tightfit.sim.workcell import Workcell, WorkcellConfig
 
-    def hole_error_mm(pixel_aligned):
+    cls = learned.LearnedTracker if tracker == "learned" else icp.ICPTracker
+
+    def hole_error_mm(**options):
         wc = Workcell(WorkcellConfig(peg="rectangle", seed=9, camera_noise=False))
         try:
             gt = wc.ground_truth()
             models = list(workcell_models(wc.config.peg_profile))
-            trk = learned.LearnedTracker(wc.robot.camera, wc.clock, models, static=(wc.hole_name,),
-                                         pixel_aligned=pixel_aligned)
+            trk = cls(wc.robot.camera, wc.clock, models, static=(wc.hole_name,), **options)
             trk.initialize({wc.peg_name: gt.T_world_peg(), wc.hole_name: gt.T_world_hole()})
             track_every_frame(wc, trk)
             wc.clock.sleep(2.0)
@@ -802,8 +804,9 @@ def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias():
         finally:
             wc.close()
 
-    assert hole_error_mm(pixel_aligned=True) < 0.02
-    assert hole_error_mm(pixel_aligned=False) > 0.2
+    assert hole_error_mm() < 0.02
+    # Resampled (the default until 2026-12-24): 0.33 mm off (the ICP baseline, at stride 2: 0.13).
+    assert hole_error_mm(static_pixel_aligned=False) > (0.2 if tracker == "learned" else 0.1)
 
 
 def test_a_pixel_aligned_render_at_the_true_pose_matches_the_cameras_silhouette():

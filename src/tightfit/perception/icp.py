@@ -13,7 +13,7 @@ from tightfit.perception.models import ObjectModel
 from tightfit.perception.pointcloud import backproject, open3d, to_o3d, transform
 from tightfit.perception.render import CropWindow, PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import inv, make_T, so3_exp, so3_log
-from tightfit.perception.tracker import STATIC_WINDOW, Tracker, depth_agreement, occluded_fraction
+from tightfit.perception.tracker import Tracker, depth_agreement, occluded_fraction
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 ICP_MAX_CORRESPONDENCE_M = 0.01
@@ -30,7 +30,7 @@ class ICPTracker(Tracker):
     static_pixel_aligned (default on): the static ones only, as in LearnedTracker."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel], render_px: int = 96,
-                 stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = STATIC_WINDOW,
+                 stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = None,
                  pixel_aligned: bool = False, static_pixel_aligned: bool = True) -> None:
         super().__init__(camera, clock, models, static, static_window)
         self.renderer = PriorRenderer(models, crop_px=render_px, pixel_aligned=pixel_aligned)

@@ -22,7 +22,7 @@ from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
 from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import apply_delta, delta_between
 from tightfit.perception.synthetic import _rel
-from tightfit.perception.tracker import STATIC_WINDOW, Tracker, depth_agreement, occluded_fraction
+from tightfit.perception.tracker import Tracker, depth_agreement, occluded_fraction
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tracker" / "tracknet.pt"
@@ -132,7 +132,7 @@ class LearnedTracker(Tracker):
                  weights: str | pathlib.Path | None = None, iterations: int = 1, threads: int = 1,
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
-                 smooth_gain: float | None = None, static_window: int | None = STATIC_WINDOW,
+                 smooth_gain: float | None = None, static_window: int | None = None,
                  pixel_aligned: bool = False, weak_slide_ratio: float = 0.0,
                  static_pixel_aligned: bool = True) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP

@@ -44,27 +44,18 @@ class _TrackState:
     T_world_carrier: NDArray[np.float64] | None = None  # its pose at the last processed frame
 
 
-# A static object's pose is the running mean of its refinements, then of about the last this many
-# (17 s at 6 Hz). A rectangle's hole seen along its long side wanders +-0.6 mm along it from one
-# refinement to the next: averaging the last ~7 (static_window=None) left it 0.195 mm off on the mean,
-# the window 0.060, and with the pixel-aligned polish of static objects (LearnedTracker) 0.024
-# (tracker benchmark sequence, learned). Tried alone as an option twice, it cost insertions (README).
-STATIC_WINDOW = 100
-
-
 class Tracker(ABC):
     """Base class: frame scheduling, world/camera frames, lost state and re-initialisation."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel],
-                 static: tuple[str, ...] = (), static_window: int | None = STATIC_WINDOW) -> None:
+                 static: tuple[str, ...] = (), static_window: int | None = None) -> None:
         """static: objects known to stay where they are (a hole fixed to the table): refined every
-        static_every-th frame, each estimate only one sample of their pose, so a peg working in the
-        hole beside them, or a hand over them, cannot drag them along. A static object is never
-        reported lost: where its evidence is bad it is hidden, and it keeps its pose.
-        static_window: a static object's pose is the running mean of its refinements, then of about
-        the last static_window (STATIC_WINDOW); None: each refinement moves it static_gain of the
-        way (about the last 7). The initial estimate is not one of the refinements: another
-        estimator, with a bias of its own (the rectangle's hole 0.8 mm off)."""
+        static_every-th frame, each estimate only nudging their pose (static_gain), so a peg
+        working in the hole beside them, or a hand over them, cannot drag them along. A static
+        object is never reported lost: where its evidence is bad it is hidden, and it keeps its pose.
+        static_window (an option, off by default): a static object's pose is instead the running
+        mean of its refinements, then of about the last static_window. The initial estimate is not
+        one of them: another estimator, with a bias of its own (the rectangle's hole 0.8 mm off)."""
         if not models:
             raise PerceptionError("a tracker needs at least one object model")
         unknown = set(static) - {m.name for m in models}
@@ -232,7 +223,12 @@ class Tracker(ABC):
                 if s.bad_frames >= self.lost_after_frames and name not in self.static:
                     s.lost = True
 
-    static_gain = 0.15  # choice, with static_window=None: the pose averages the last ~7 refinements (1.2 s)
+    static_gain = 0.15  # choice: a static object's pose averages its last ~7 refinements (1.2 s)
+    # static_window=100 (the running mean, then of the last ~100 refinements, 17 s): a rectangle's
+    # hole seen along its long side wanders +-0.6 mm along it from one refinement to the next, and
+    # averaging the last ~7 left it 0.195 mm off on the mean, the window 0.060 (tracker benchmark
+    # sequence). Off by default: in the insertion benchmark it cost trials (52/60 against 58/60;
+    # README, Insertion status).
     static_every = 5  # choice: refine static objects at 6 Hz
     # Off (None) by default: a static object with more than this fraction of its pixels behind an
     # occluder keeps its pose. At 0.05 it holds a hole's own pose better (tracker benchmark, holes
