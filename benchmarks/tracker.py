@@ -64,11 +64,13 @@ def main() -> None:
     trackers = {"learned": LearnedTracker, "learned_unsmoothed": LearnedTracker, "learned_smoothed": LearnedTracker,
                 "learned_network_only": LearnedTracker, "icp": ICPTracker,
                 "learned_static_mean": LearnedTracker, "icp_static_mean": ICPTracker,
+                "learned_static_aligned": LearnedTracker, "icp_static_aligned": ICPTracker,
                 "learned_pixel_aligned": LearnedTracker, "icp_pixel_aligned": ICPTracker,
                 "learned_weak_slide": LearnedTracker}
     kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
               "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {},
               "learned_static_mean": {"static_window": STATIC_WINDOW}, "icp_static_mean": {"static_window": STATIC_WINDOW},
+              "learned_static_aligned": {"static_pixel_aligned": True}, "icp_static_aligned": {"static_pixel_aligned": True},
               "learned_pixel_aligned": {"pixel_aligned": True}, "icp_pixel_aligned": {"pixel_aligned": True},
               "learned_weak_slide": {"weak_slide_ratio": WEAK_SLIDE_RATIO}}
     if args.depth_weights.exists():
@@ -149,6 +151,9 @@ def main() -> None:
         "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
                 "the trackers run one after the other in one process on the 2-core machine",
         "start": "both trackers start from the initial pose estimate at t=0 (object on the table)",
+        "rescan": "after the lift, where a tracker asks to (own_turn_scan_applies: the learned tracker's held pear), "
+                  "the hand holds still 0.3 s and it rescans the peg's turn about its own axis, as the controller "
+                  "does (since 2026-12-24)",
         "in_hand": "the peg only (its hole is static): grasped, lifted over the hole and turned in the fingers "
                    "about palm y (0.07 rad of tendon pattern over 1.5 s) and palm x (0.06 over 1 s), each out and "
                    "back, then suddenly (0.07 in 0.15 s); yaw_*: the turn about the peg's own axis alone",
@@ -168,9 +173,13 @@ def main() -> None:
                                             "the running mean of its refinements, then of about the last "
                                             f"{STATIC_WINDOW} refinements (an option, off by default)",
                      "icp_static_mean": f"as icp, with static_window={STATIC_WINDOW}",
-                     "learned_pixel_aligned": "as learned, with pixel_aligned=True: the polish renders the model on "
-                                              "the camera's own pixel grid instead of resampled to 96 px (an option, "
-                                              "off by default)",
+                     "learned_static_aligned": "as learned, with static_pixel_aligned=True: the static hole's polish "
+                                               "renders on the camera's own pixel grid, the peg's resampled as by "
+                                               "default (an option, off)",
+                     "icp_static_aligned": "as icp, with static_pixel_aligned=True",
+                     "learned_pixel_aligned": "as learned, with pixel_aligned=True: the polish renders every model "
+                                              "(the carried peg's too, not only the static hole's) on the camera's own "
+                                              "pixel grid instead of resampled to 96 px (an option, off by default)",
                      "icp_pixel_aligned": "as icp, with pixel_aligned=True",
                      "learned_weak_slide": f"as learned, with weak_slide_ratio={WEAK_SLIDE_RATIO}: a held peg's "
                                            "poorly seen slides pulled toward the carried prediction (an option, off)"},

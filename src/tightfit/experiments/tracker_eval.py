@@ -8,8 +8,9 @@ the fingers, as Algorithm 2 does: slowly about each palm axis and back, then a s
 the kind a peg makes when it snaps free of a jam. Every camera frame (30 Hz of simulated time)
 each tracker under test updates, and the ground truth is recorded next to its estimates.
 Once the fingers close, each tracker is told the peg is carried by the hand (the flange pose
-from the encoders through the arm's nominal model), as the controller tells it in a trial.
-Ground truth is read here only to score.
+from the encoders through the arm's nominal model), as the controller tells it in a trial, and
+after the lift a tracker that asks to rescan the held peg's own turn (the learned tracker's pear)
+gets the hand held still and rescans, as the controller does. Ground truth is read here only to score.
 """
 from __future__ import annotations
 

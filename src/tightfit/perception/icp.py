@@ -27,11 +27,11 @@ class ICPTracker(Tracker):
 
     pixel_aligned: every model is rendered on the camera's own pixel grid (see PriorRenderer)
     instead of at render_px across the window, resampled (an option, off by default);
-    static_pixel_aligned (default on): the static ones only, as in LearnedTracker."""
+    static_pixel_aligned (an option, off): the static ones only, as in LearnedTracker."""
 
     def __init__(self, camera: Camera, clock: Clock, models: list[ObjectModel], render_px: int = 96,
                  stride: int = 2, static: tuple[str, ...] = (), static_window: int | None = None,
-                 pixel_aligned: bool = False, static_pixel_aligned: bool = True) -> None:
+                 pixel_aligned: bool = False, static_pixel_aligned: bool = False) -> None:
         super().__init__(camera, clock, models, static, static_window)
         self.renderer = PriorRenderer(models, crop_px=render_px, pixel_aligned=pixel_aligned)
         self._static_renderer = (PriorRenderer(models, crop_px=render_px, pixel_aligned=True)

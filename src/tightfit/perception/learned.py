@@ -29,11 +29,11 @@ DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tra
 # The depth-only network (network.TrackNet inputs="depth"), an option beside the default.
 DEPTH_WEIGHTS = DEFAULT_WEIGHTS.parents[1] / "tracker_depth" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
-# The ICP polish renders the model at this crop size, or pixel-aligned (static objects by default,
-# every object with pixel_aligned) at one render pixel per camera pixel. Resampled, a silhouette
-# aliases against the camera's pixels, and a direction only the silhouette fixes settled a fraction
-# of a pixel off: rectangle seed 9's hole 0.33 mm on a noiseless view; aligned, 0.000
-# (tests/test_perception.py). A static object is refined at 6 Hz only, so its larger render costs little.
+# The ICP polish renders the model at this crop size, or pixel-aligned (options, off: every object
+# with pixel_aligned, the static ones with static_pixel_aligned) at one render pixel per camera
+# pixel. Resampled, a silhouette aliases against the camera's pixels, and a direction only the
+# silhouette fixes settled a fraction of a pixel off: rectangle seed 9's hole 0.33 mm on a noiseless
+# view; aligned, 0.000 (tests/test_perception.py). Both cost insertions (README, Insertion status).
 ICP_RENDER_PX = 96
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: the network's answer is kept over ICP's only if the depth agrees with it better by this
@@ -134,7 +134,7 @@ class LearnedTracker(Tracker):
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
                  smooth_gain: float | None = None, static_window: int | None = None,
                  pixel_aligned: bool = False, weak_slide_ratio: float = 0.0,
-                 static_pixel_aligned: bool = True) -> None:
+                 static_pixel_aligned: bool = False) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -147,7 +147,7 @@ class LearnedTracker(Tracker):
         with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
         pixel_aligned: the polish of every object renders on the camera's own pixel grid instead of
         resampled to ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion
-        status); static_pixel_aligned (default on): that of the static objects only.
+        status); static_pixel_aligned (an option, off too): that of the static objects only.
         weak_slide_ratio (an option, 0: off): on a held peg that is not round, the slides the visible
         surface fixes poorly (under 10 % of the best one) are pulled toward the carried prediction, a
         prior of this weight beside ICP's measurement (icp._weak_slides_damped). At 0.02 the carried
