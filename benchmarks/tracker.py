@@ -151,9 +151,6 @@ def main() -> None:
         "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
                 "the trackers run one after the other in one process on the 2-core machine",
         "start": "both trackers start from the initial pose estimate at t=0 (object on the table)",
-        "rescan": "after the lift, where a tracker asks to (own_turn_scan_applies: the learned tracker's held pear), "
-                  "the hand holds still 0.3 s and it rescans the peg's turn about its own axis, as the controller "
-                  "does (since 2026-12-24)",
         "in_hand": "the peg only (its hole is static): grasped, lifted over the hole and turned in the fingers "
                    "about palm y (0.07 rad of tendon pattern over 1.5 s) and palm x (0.06 over 1 s), each out and "
                    "back, then suddenly (0.07 in 0.15 s); yaw_*: the turn about the peg's own axis alone",

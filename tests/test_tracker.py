@@ -417,20 +417,6 @@ def test_sequence_runner_refuses_an_unknown_motion():
 
 
 @pytest.mark.slow
-def test_a_sequence_rescans_a_held_pears_turn_after_the_lift_as_the_controller_does():
-    """The learned tracker holds the pear's own turn and asks to rescan it; the ICP baseline does
-    not ask. The sequence holds the hand still after the lift and lets the one that asks rescan."""
-    from tightfit.experiments.tracker_eval import run_sequence
-    from tightfit.perception.icp import ICPTracker
-    from tightfit.perception.learned import LearnedTracker
-
-    _, info = run_sequence("pear", {"icp": ICPTracker}, seed=9002, duration_s=9.5)
-    assert "rescans" not in info
-    _, info = run_sequence("pear", {"learned": LearnedTracker, "icp": ICPTracker}, seed=9002, duration_s=9.5)
-    assert info["rescans"] == 1
-
-
-@pytest.mark.slow
 def test_in_hand_sequence_turns_the_held_peg():
     """The in-hand sequence must really turn the peg in the fingers (and keep it held)."""
     from tightfit.experiments.tracker_eval import run_sequence

@@ -8,9 +8,8 @@ the fingers, as Algorithm 2 does: slowly about each palm axis and back, then a s
 the kind a peg makes when it snaps free of a jam. Every camera frame (30 Hz of simulated time)
 each tracker under test updates, and the ground truth is recorded next to its estimates.
 Once the fingers close, each tracker is told the peg is carried by the hand (the flange pose
-from the encoders through the arm's nominal model), as the controller tells it in a trial, and
-after the lift a tracker that asks to rescan the held peg's own turn (the learned tracker's pear)
-gets the hand held still and rescans, as the controller does. Ground truth is read here only to score.
+from the encoders through the arm's nominal model), as the controller tells it in a trial.
+Ground truth is read here only to score.
 """
 from __future__ import annotations
 
@@ -21,7 +20,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from tightfit.control.insert import RESCAN_STILL_S
 from tightfit.geometry.profiles import Profile
 from tightfit.perception.init_pose import InitialPoseEstimator
 from tightfit.perception.models import ObjectModel
@@ -111,23 +109,9 @@ def run_sequence(peg: str | Profile, trackers: dict[str, type], seed: int, durat
         for tr in inst.values():
             tr.carry(peg_m.name, flange_fk)
 
-    def lifted() -> None:
-        # As the controller does after the lift (insert.py, _rescan_own_turn): a tracker that asks
-        # to (the held pear's poorly seen own turn) gets the hand held still and rescans the turn.
-        asking = [tr for tr in inst.values() if getattr(tr, "own_turn_scan_applies", lambda _: False)(peg_m.name)]
-        if not asking or clock.now() >= duration_s:
-            return
-        clock.sleep(RESCAN_STILL_S)
-        for tr in asking:
-            a = time.perf_counter()
-            tr.rescan_own_turn(peg_m.name)
-            rec.seconds[tr_name[id(tr)]] += time.perf_counter() - a
-        info["rescans"] = info.get("rescans", 0) + 1
-
-    tr_name = {id(tr): t for t, tr in inst.items()}
     wc.add_observer(observe, wc.model.opt.timestep)
     observe(wc)
-    (_carry_motion if motion == "carry" else _in_hand_motion)(wc, duration_s, grasped, lifted)
+    (_carry_motion if motion == "carry" else _in_hand_motion)(wc, duration_s, grasped)
     info["frames"] = len(rec.times_s)
     info["sim_seconds"] = round(clock.now(), 2)
     wc.close()
@@ -140,9 +124,9 @@ def _grasp(wc: Workcell, grasped: Callable) -> tuple:
     return mover, at, R
 
 
-def _carry_motion(wc: Workcell, duration_s: float, grasped: Callable, lifted: Callable) -> None:
+def _carry_motion(wc: Workcell, duration_s: float, grasped: Callable) -> None:
     """Grasp, lift, carry over the hole, tilt and lower, circle, lift; then wait to duration_s.
-    grasped(flange_fk) is called once the fingers have closed, lifted() after the lift."""
+    grasped(flange_fk) is called once the fingers have closed."""
     clock = wc.robot.clock
     mover, at, R = _grasp(wc, grasped)
     gt = wc.ground_truth()
@@ -157,17 +141,15 @@ def _carry_motion(wc: Workcell, duration_s: float, grasped: Callable, lifted: Ca
         (hole + off + [0.0, 0.01, 0.03], so3_exp([0, np.radians(8), 0]) @ R, 1.0),
         (hole + off + [0, 0, 0.08], R, 1.5),
     ]
-    for k, (p, Rg, d) in enumerate(steps):
+    for p, Rg, d in steps:
         if clock.now() >= duration_s:
             return
         mover.move_to(p, Rg, duration_s=d, n=4)
-        if k == 0:
-            lifted()
     if clock.now() < duration_s:
         clock.sleep(duration_s - clock.now())
 
 
-def _in_hand_motion(wc: Workcell, duration_s: float, grasped: Callable, lifted: Callable) -> None:
+def _in_hand_motion(wc: Workcell, duration_s: float, grasped: Callable) -> None:
     """Grasp, lift over the hole, then turn the peg in the fingers (palm y, palm x, each out and
     back over 1-1.5 s, as the rotation servo does) and once suddenly (0.15 s); wait to duration_s.
     The grasp closes at about 10 s and the turns run from about 15 s to 23 s."""
@@ -176,7 +158,6 @@ def _in_hand_motion(wc: Workcell, duration_s: float, grasped: Callable, lifted: 
     gt = wc.ground_truth()
     off = at - gt.T_world_peg()[:3, 3]
     mover.move_to(at + [0, 0, 0.12], R, duration_s=2.0, n=4)
-    lifted()
     mover.move_to(gt.T_world_hole()[:3, 3] + off + [0, 0, 0.06], R, duration_s=2.0, n=4)
     base = wc.hand.commanded()
     turns = [("y", 0.07, 1.5), ("y", 0.0, 1.5), ("x", 0.06, 1.0), ("x", 0.0, 1.0),
