@@ -59,7 +59,9 @@ HOLD_WEAK_TURN = 0.05
 # hand: its yaw was held there while the rim turned it 10 deg in the fingers, unseen, and the
 # spiral timed out (traced, learned rectangle seed 6). The hexagon's sides fix it well enough
 # in the hand: held, its in-hand yaw was 0.64 deg off against ICP's 0.16; not held, 0.16 (tracker
-# benchmark, hexagon alone, one machine; ADD-S 99.928 -> 99.956, ICP 99.953). Only the pear is held.
+# benchmark, hexagon alone, one machine; ADD-S 99.928 -> 99.956, ICP 99.953). Of the outlines whose
+# sides fix the turn at all, only the pear is held; the circles' (~0.002) is held too, which changes
+# nothing seen, but own_turn_scan_applies then holds for them and the controller rescans them.
 HOLD_WEAK_TURN_OUTLINE_BELOW = 0.14
 # Where the turn is held, a scan on request (rescan_own_turn, which the controller calls with the
 # hand still) looks for it: each candidate turn about the own axis, its other directions refined by
