@@ -34,8 +34,7 @@ class ICPTracker(Tracker):
                  pixel_aligned: bool = False, static_pixel_aligned: bool = False) -> None:
         super().__init__(camera, clock, models, static, static_window)
         self.renderer = PriorRenderer(models, crop_px=render_px, pixel_aligned=pixel_aligned)
-        self._static_renderer = (PriorRenderer(models, crop_px=render_px, pixel_aligned=True)
-                                 if static and static_pixel_aligned and not pixel_aligned else self.renderer)
+        self._static_renderer = self.renderer.aligned_for_static(static, static_pixel_aligned)
         self.stride = stride
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:

@@ -192,9 +192,8 @@ class LearnedTracker(Tracker):
         self.renderer = PriorRenderer(models)
         self._icp_renderer = (PriorRenderer(models, crop_px=ICP_RENDER_PX, pixel_aligned=pixel_aligned)
                               if icp_polish else None)
-        self._static_icp_renderer = (PriorRenderer(models, crop_px=ICP_RENDER_PX, pixel_aligned=True)
-                                     if icp_polish and static and static_pixel_aligned and not pixel_aligned
-                                     else self._icp_renderer)
+        self._static_icp_renderer = (self._icp_renderer.aligned_for_static(static, static_pixel_aligned)
+                                     if icp_polish else None)
         # The depth agreement of each held object's last frames (see RESCAN_BELOW_AGREEMENT).
         self._held_agreement = {m.name: deque(maxlen=RESCAN_AGREEMENT_FRAMES) for m in models}
 

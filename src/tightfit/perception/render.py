@@ -165,6 +165,14 @@ class PriorRenderer:
         zbuf = np.flipud(zbuf)
         return rgb, _metric_depth(zbuf), window
 
+    def aligned_for_static(self, static: tuple[str, ...], enabled: bool) -> "PriorRenderer":
+        """The renderer for the static objects' polish (a tracker's static_pixel_aligned): this one,
+        or where it is enabled, there are static objects and this one resamples, a pixel-aligned
+        twin of it over the same models."""
+        if not (enabled and static) or self.pixel_aligned:
+            return self
+        return PriorRenderer(list(self.models.values()), crop_px=self.crop_px, pixel_aligned=True)
+
     def close(self) -> None:
         self._renderer.close()
 
