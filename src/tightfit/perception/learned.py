@@ -182,6 +182,7 @@ class LearnedTracker(Tracker):
         self.icp_polish = icp_polish
         self.network_rotation = network_rotation
         self.polish_kept = 0
+        self.turns_found = 0  # carried objects kept from a weak-evidence loss by _found_turned
         self.weak_slide_ratio = weak_slide_ratio
         self.smooth_gain = {m.name: (smooth_gain if smooth_gain is not None
                                      else SMOOTH_GAIN if m.axis_symmetric else 1.0)
@@ -341,6 +342,32 @@ class LearnedTracker(Tracker):
         s.T_cam_obj = turned_and_refined(poses[k], frac)
         s.velocity_m_s = None
         return float(turns[k] + frac)
+
+    def _found_turned(self, name: str) -> bool:
+        """Before a held peg that is not round is lost for weak evidence, scan its own turn on
+        this frame (rescan_own_turn) and keep it where a clear dip brings the depth agreement back
+        to weak_below. The bounded step leaves out a sudden turn about the own axis, so a peg the
+        fingers snapped round read weak until lost: traced, learned rectangle seed 15, the peg
+        tipped back from 18 to 1 deg in the spiral, its own turn went 12 deg off at 0.85 agreement
+        with 0.1 mm of translation error, and the put-down after the loss let go of it 18 deg off
+        upright, unseen: it fell over. Round pegs are left to the loss: their turn shows nothing."""
+        if self.models[name].axis_symmetric or not self.own_turn_scan_applies(name):
+            return False
+        s = self._state[name]
+        T_before, sure = s.T_cam_obj.copy(), self.last_own_turn_sure
+        turned = self.rescan_own_turn(name) != 0.0
+        self.last_own_turn_sure = sure  # the controller's own scans set it; this one is the tracker's
+        if turned:
+            frame, K = self._latest_frame(), self.camera.intrinsics
+            win = crop_window_for(s.T_cam_obj, self.models[name], K)
+            _, o_d = crop_observed(frame.rgb, frame.depth_m, win)
+            agree, _ = depth_agreement(self.renderer.render(name, s.T_cam_obj, K, win)[1], o_d)
+            if agree >= self.weak_below:
+                s.confidence = float(agree)
+                self.turns_found += 1
+                return True
+        s.T_cam_obj = T_before
+        return False
 
     def _bounded_step(self, name: str, T_pred: NDArray, T_icp: NDArray, T_start: NDArray, win, o_d: NDArray) -> NDArray:
         """ICP's answer moved further than an object moves in a frame: go the bounded step toward

@@ -126,6 +126,12 @@ class Tracker(ABC):
     def _on_initialized(self, names: list[str]) -> None:
         """Hook for subclasses (e.g. to reset per-object caches)."""
 
+    def _found_turned(self, name: str) -> bool:
+        """Hook for subclasses: a carried object about to be lost for weak evidence (weak_below)
+        may have been turned about its own axis faster than the tracker follows; True if the
+        subclass found that turn on the newest frame and took it (the object is then kept)."""
+        return False
+
     # --- running on the clock ------------------------------------------------------------
     def update(self) -> bool:
         """Process the newest camera frame if it is new; True if one was processed."""
@@ -211,7 +217,10 @@ class Tracker(ABC):
                 weak = self.weak_below is not None and confidence < self.weak_below and s.carrier is not None
                 s.weak_frames = s.weak_frames + 1 if weak else 0
                 if s.weak_frames >= self.weak_lost_after_frames:
-                    s.lost = True
+                    if self._found_turned(name):
+                        s.weak_frames = 0
+                    else:
+                        s.lost = True
             else:
                 # Keep the last trusted pose (a carried one moves with its carrier); a few bad
                 # frames in a row (occlusion) mean lost.
