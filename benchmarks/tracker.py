@@ -3,7 +3,8 @@
 Each of the five pegs (and one unseen outline, a regular hexagon never in training) is
 grasped by the scripted hand from the table, lifted, carried over its static hole, tilted and
 lowered as for an insertion, circled and lifted again, while the workcell camera (its own noise
-model, not the training renderer) runs at 30 Hz of simulated time. A second sequence per peg
+model, not the training renderer) runs at 30 Hz of simulated time; three such sequences per peg
+(--carry-seeds), its figures over all their frames together. A second kind of sequence per peg
 ("in_hand") holds it over the hole and turns it in the fingers as Algorithm 2 does, once
 suddenly; its yaw error (about the peg's own axis) is reported apart. Both trackers start from
 the same initial pose estimate and see the same frames. Writes benchmarks/results/tracker.json.
@@ -26,7 +27,7 @@ import numpy as np  # noqa: E402
 
 import tightfit  # noqa: E402,F401
 from _common import write_result  # noqa: E402
-from tightfit.experiments.tracker_eval import run_sequence, sequence_metrics  # noqa: E402
+from tightfit.experiments.tracker_eval import Recording, run_sequence, sequence_metrics  # noqa: E402
 from tightfit.perception.icp import ICPTracker  # noqa: E402
 from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS, SMOOTH_GAIN, LearnedTracker  # noqa: E402
 from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcell_models  # noqa: E402
@@ -34,6 +35,15 @@ from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcel
 STATIC_WINDOW = 100  # the static_window option's columns: the hole's running mean, then of the last ~100
 WEAK_SLIDE_RATIO = 0.02  # the weak_slide_ratio option's column (tried in the insertion trials at this value)
 SEED_BASE = 9000  # held-out seeds: object placement and camera noise never used in training
+# choice: carry sequences per object. With one, the pear's comparison hung on the ICP baseline's
+# luck in that sequence (its free yaw 0.13 deg off on the carry seed, 26 deg in the in-hand one).
+CARRY_SEEDS = 3
+
+
+def carry_seed(i: int, k: int) -> int:
+    """The seed of object i's k-th carry sequence: k = 0 is the one every run before 2026-12-24 had
+    (SEED_BASE + i); the in-hand sequences take SEED_BASE + 100 + i."""
+    return SEED_BASE + 200 * k + i
 
 
 def _manifest(weights: pathlib.Path) -> dict | None:
@@ -42,10 +52,20 @@ def _manifest(weights: pathlib.Path) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
+def _note_worst_init(worst: dict, errors: dict) -> None:
+    """Keep in worst, per object, the largest initial-estimate errors seen so far."""
+    for name, e in errors.items():
+        w = worst.setdefault(name, {"trans_mm": 0.0, "rot_deg": 0.0, "success": True})
+        w.update(trans_mm=max(w["trans_mm"], e["trans_mm"]), rot_deg=max(w["rot_deg"], e["rot_deg"]),
+                 success=w["success"] and e["success"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time per sequence")
     ap.add_argument("--pegs", default=",".join(TRAINING_PEGS))
+    ap.add_argument("--carry-seeds", type=int, default=CARRY_SEEDS,
+                    help="carry sequences per object (seeds 9000+i, 9200+i, ...); the figures are over all of them")
     ap.add_argument("--no-unseen", action="store_true")
     ap.add_argument("--no-in-hand", action="store_true", help="skip the in-hand turning sequences")
     ap.add_argument("--in-hand-duration", type=float, default=25.0,
@@ -85,10 +105,13 @@ def main() -> None:
             ap.error(f"unknown tracker column(s) {', '.join(unknown)}; choose from {', '.join(trackers)}")
         trackers = {t: trackers[t] for t in wanted}
         kwargs = {t: kwargs[t] for t in wanted}
+    if args.carry_seeds < 1:
+        ap.error(f"--carry-seeds must be at least 1, got {args.carry_seeds}")
     partial = (bool(args.trackers) or args.no_unseen or args.no_in_hand or args.duration < 20.0
-               or set(args.pegs.split(",")) != set(TRAINING_PEGS))
+               or set(args.pegs.split(",")) != set(TRAINING_PEGS) or args.carry_seeds != CARRY_SEEDS)
     name = args.name or ("tracker_partial" if partial else "tracker")
-    result = {"sequences": {}, "in_hand": {}, "init_pose": {}, "rate_hz": {}, "per_sequence": {}}
+    result = {"sequences": {}, "carry_by_seed": {}, "in_hand": {}, "init_pose": {}, "init_pose_worst": {},
+              "rate_hz": {}, "per_sequence": {}}
     seconds = {t: 0.0 for t in trackers}
     frames = {t: 0 for t in trackers}
     t_all = time.time()
@@ -113,29 +136,44 @@ def main() -> None:
             result["in_hand"][peg_m.name] = {t: sequence_metrics(rec, t, peg_m) for t in trackers}
             info["wall_seconds"] = round(time.time() - t0, 1)
             result["per_sequence"][f"{label}/in_hand"] = info
+            _note_worst_init(result["init_pose_worst"], info["init_pose"])
             summary = {t: (v["trans_mean_mm"], v["rot_mean_deg"], v["yaw_mean_deg"], v["lost"])
                        for t, v in result["in_hand"][peg_m.name].items()}
             print(json.dumps({f"{label}/in_hand": summary}), flush=True)
-        t0 = time.time()
-        rec, info = run_sequence(peg, trackers, seed=SEED_BASE + i, duration_s=args.duration,
-                                 tracker_kwargs=kwargs)
-        per = {m.name: {t: sequence_metrics(rec, t, m) for t in trackers} for m in models}
-        for t in trackers:
-            seconds[t] += rec.seconds[t]
-            frames[t] += rec.frames[t]
-        info["wall_seconds"] = round(time.time() - t0, 1)
-        info["rate_hz"] = {t: round(rec.frames[t] / max(rec.seconds[t], 1e-9), 1) for t in trackers}
-        result["per_sequence"][label] = info
+        # The carry sequences: the peg's figures are over all their frames together (one
+        # sequence's luck, e.g. an ICP yaw that happens to land right, decided a comparison).
+        recs = []
+        for k in range(args.carry_seeds):
+            seed = carry_seed(i, k)
+            t0 = time.time()
+            rec, info = run_sequence(peg, trackers, seed=seed, duration_s=args.duration, tracker_kwargs=kwargs)
+            recs.append(rec)
+            for t in trackers:
+                seconds[t] += rec.seconds[t]
+                frames[t] += rec.frames[t]
+            info["seed"] = seed
+            info["wall_seconds"] = round(time.time() - t0, 1)
+            info["rate_hz"] = {t: round(rec.frames[t] / max(rec.seconds[t], 1e-9), 1) for t in trackers}
+            result["per_sequence"][label if k == 0 else f"{label}/seed{seed}"] = info
+            one = {m.name: {t: sequence_metrics(rec, t, m) for t in trackers} for m in models}
+            result["carry_by_seed"].setdefault(label, {})[str(seed)] = one
+            _note_worst_init(result["init_pose_worst"], info["init_pose"])
+            if k == 0 and label != "hexagon":
+                result["init_pose"].update(info["init_pose"])
+            print(json.dumps({f"{label}/seed{seed}": {n: {t: (v[t]["trans_mean_mm"], v[t]["rot_mean_deg"], v[t]["adds_auc"],
+                                                               v[t]["lost"]) for t in trackers} for n, v in one.items()},
+                              "info": info}), flush=True)
+        joined = Recording.joined(recs)
+        per = {m.name: {t: sequence_metrics(joined, t, m) for t in trackers} for m in models}
         if label == "hexagon":
             result["unseen"] = {"name": "hexagon", "note": "regular hexagon, 40 mm across flats: not in training",
                                 **{t: per["hexagon"][t] for t in trackers},
                                 "hole": {t: per["hexagon_hole"][t] for t in trackers},
-                                "init_pose": info["init_pose"]}
+                                "init_pose": result["per_sequence"]["hexagon"]["init_pose"]}
         else:
             result["sequences"].update(per)
-            result["init_pose"].update(info["init_pose"])
         print(json.dumps({label: {k: {t: (v[t]["trans_mean_mm"], v[t]["rot_mean_deg"], v[t]["adds_auc"], v[t]["lost"])
-                                       for t in trackers} for k, v in per.items()}, "info": info}), flush=True)
+                                       for t in trackers} for k, v in per.items()}}), flush=True)
     result["rate_hz"] = {f"{t}_peg_and_hole": round(frames[t] / max(seconds[t], 1e-9), 1) for t in trackers}
     result["settings"] = {
         "duration_s": args.duration, "in_hand_duration_s": args.in_hand_duration, "frame_rate_hz": 30.0,
@@ -151,6 +189,13 @@ def main() -> None:
         "rate": "frames / wall time inside tracker.update (crops, renders, network or ICP), both objects; "
                 "the trackers run one after the other in one process on the 2-core machine",
         "start": "both trackers start from the initial pose estimate at t=0 (object on the table)",
+        "carry_seeds": {"per_object": args.carry_seeds,
+                        "seeds": f"{SEED_BASE} + 200 k + i for object i ({', '.join([*TRAINING_PEGS, 'hexagon'])}), "
+                                 f"k = 0 .. {args.carry_seeds - 1}",
+                        "figures": "sequences and unseen: over the frames of all of an object's carry sequences "
+                                   "together; carry_by_seed: each alone (the first seed's is the one sequence "
+                                   "per object of the runs before 2026-12-24); init_pose: the first seed's; "
+                                   "init_pose_worst: the largest errors over all sequences, in_hand ones too"},
         "in_hand": "the peg only (its hole is static): grasped, lifted over the hole and turned in the fingers "
                    "about palm y (0.07 rad of tendon pattern over 1.5 s) and palm x (0.06 over 1 s), each out and "
                    "back, then suddenly (0.07 in 0.15 s); yaw_*: the turn about the peg's own axis alone",
@@ -180,8 +225,9 @@ def main() -> None:
                      "icp_pixel_aligned": "as icp, with pixel_aligned=True",
                      "learned_weak_slide": f"as learned, with weak_slide_ratio={WEAK_SLIDE_RATIO}: a held peg's "
                                            "poorly seen slides pulled toward the carried prediction (an option, off)"},
-        "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); the scripted hand is not "
-                  "an arm, so the carried peg gets no carrier prior (the trials give it the hand's motion); "
+        "priors": "the hole is declared static (refined at 6 Hz, each refinement moves its pose 15 % of the way); once the fingers close "
+                  "the peg is marked carried by the hand (the flange from the encoders through the arm's nominal "
+                  "model), as the controller marks it in a trial; "
                   "poorly constrained ICP directions stay at the prediction; each object's ICP leaves out "
                   "the points the other object's model explains",
         "weights_manifest": _manifest(DEFAULT_WEIGHTS),

@@ -41,6 +41,28 @@ def test_metrics_of_a_perfect_recording():
     assert 99.95 <= m["adds_auc"] < 99.999
 
 
+def test_joined_recordings_average_over_all_their_frames():
+    """Sequences joined end to end score as one: a perfect sequence of 3 frames and one 0.1 mm off
+    for 1 frame give a mean of 0.025 mm, and a loss in either counts."""
+    from tightfit.experiments.tracker_eval import Recording, sequence_metrics
+    from tightfit.sim.tracking_models import workcell_models
+
+    peg, _ = workcell_models("pear")
+    T, off = np.eye(4), np.eye(4)
+    off[0, 3] = 1e-4
+    a = Recording(times_s=[0.0, 0.1, 0.2], truth={"pear": [T] * 3}, est={"x": {"pear": [T] * 3}},
+                  lost={"x": {"pear": [False] * 3}}, seconds={"x": 0.3}, frames={"x": 3})
+    b = Recording(times_s=[0.0], truth={"pear": [T]}, est={"x": {"pear": [off]}},
+                  lost={"x": {"pear": [True]}}, seconds={"x": 0.1}, frames={"x": 1})
+    joined = Recording.joined([a, b])
+    m = sequence_metrics(joined, "x", peg)
+    assert m["frames"] == 4 and m["trans_mean_mm"] == pytest.approx(0.025) and m["lost"] == 1
+    assert joined.frames == {"x": 4} and joined.seconds["x"] == pytest.approx(0.4)
+    c = Recording(times_s=[0.0], truth={"pear": [T]}, est={"y": {"pear": [T]}}, lost={"y": {"pear": [False]}})
+    with pytest.raises(ValueError, match="same trackers"):
+        Recording.joined([a, c])
+
+
 def test_adds_ignores_a_round_pegs_unseen_turn_but_not_a_pears():
     """ADD-S is blind to a turn that maps the shape onto itself (a circle about its axis), not to
     one that shows (the pear's): the closest-point distance is to the true surface, not to the
@@ -599,5 +621,29 @@ def test_a_held_prism_that_agrees_poorly_is_rescanned_and_its_turn_found():
         assert abs(yaw_off()) < 1.0
         tr.spin((learned.RESCAN_AGREEMENT_FRAMES + 2) / 30)
         assert not tr.own_turn_scan_applies(peg.name)  # it agrees well now
+    finally:
+        wc.close()
+
+
+@pytest.mark.parametrize("scan", [True, False])
+def test_a_held_prism_turned_unseen_is_found_before_the_weak_evidence_loses_it(scan):
+    """A held triangle tracked 15.5 deg off about its own axis agrees under weak_below frame after
+    frame (0.87-0.90: the bounded step leaves such a turn out). Before the weak-evidence rule
+    loses it, the tracker scans that turn and keeps the peg, found; without the scan it is lost."""
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    wc = Workcell(WorkcellConfig(peg="triangle", seed=3))
+    try:
+        tr, peg, _, yaw_off = _learned_tracker_turned_about_the_peg_axis(wc, "triangle", 15.5)
+        if not scan:
+            tr._found_turned = lambda name: False  # the base Tracker's: no scan
+        tr.carry(peg.name, lambda: np.eye(4))  # held by something that stays still
+        tr.spin(45 / 30)  # a frame at 0.90 restarts the count: lost, or found, after ~34 frames
+        pose = tr.get_poses()[peg.name]
+        if scan:
+            assert not pose.lost and tr.turns_found == 1
+            assert abs(yaw_off()) < 1.0 and pose.confidence >= tr.weak_below
+        else:
+            assert pose.lost and tr.turns_found == 0 and abs(yaw_off() - 15.5) < 1.0
     finally:
         wc.close()

@@ -42,6 +42,22 @@ class Recording:
     seconds: dict[str, float] = field(default_factory=dict)  # tracker -> wall time in updates
     frames: dict[str, int] = field(default_factory=dict)
 
+    @staticmethod
+    def joined(recordings: list[Recording]) -> Recording:
+        """Several sequences' recordings (the same trackers and objects) end to end, so that the
+        metrics average over all their frames."""
+        first = recordings[0]
+        if any(set(r.est) != set(first.est) or set(r.truth) != set(first.truth) for r in recordings):
+            raise ValueError("recordings to join must hold the same trackers and objects")
+        return Recording(times_s=[t for r in recordings for t in r.times_s],
+                         truth={n: [T for r in recordings for T in r.truth[n]] for n in first.truth},
+                         est={k: {n: [T for r in recordings for T in r.est[k][n]] for n in first.truth}
+                              for k in first.est},
+                         lost={k: {n: [x for r in recordings for x in r.lost[k][n]] for n in first.truth}
+                               for k in first.est},
+                         seconds={k: sum(r.seconds.get(k, 0.0) for r in recordings) for k in first.est},
+                         frames={k: sum(r.frames.get(k, 0) for r in recordings) for k in first.est})
+
 
 def init_errors(est: dict, truth: dict, models: dict[str, ObjectModel]) -> dict[str, dict]:
     out = {}
