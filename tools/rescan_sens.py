@@ -1,7 +1,7 @@
 """Does the pear rescan's pick depend on the hole estimate? usage: obj seed out.jsonl [shift_um]
 Before each real rescan, rescans with the other objects' poses shifted by +-shift (camera x, y),
 restoring the tracker state after each; the trial itself is unchanged."""
-import copy, json, sys
+import json, sys
 import numpy as np
 import tightfit  # noqa
 from tightfit.perception import learned
