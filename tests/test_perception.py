@@ -585,7 +585,7 @@ def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
     """A cylinder seen from the side does not fix its turn about its own axis: for a held peg
     that turn is taken out of ICP's answer (about the peg's centre), the rest kept; a box's
     visible faces fix it, and nothing is taken out."""
-    from tightfit.perception.icp import _weak_own_axis, _without_turn_about
+    from tightfit.perception.icp import TurnLeak, _weak_own_axis, _without_turn_about
 
     a, y = np.meshgrid(np.linspace(-1.2, 1.2, 30), np.linspace(0.0, 0.07, 30))
     r = 0.02  # the peg's own axis along camera y, 0.6 m away, its visible half facing the camera
@@ -597,10 +597,16 @@ def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
     assert axis is not None and np.allclose(axis, [0.0, 1.0, 0.0], atol=1e-9)
     turn = make_T(so3_exp([0.0, 0.2, 0.0]), [0.0, 0.0, 0.0])  # 11 deg about the camera's y...
     motion = make_T(np.eye(3), [0.001, 0.0, 0.0]) @ make_T(np.eye(3), centre) @ turn @ make_T(np.eye(3), -centre)
-    out = _without_turn_about(motion, axis, centre)  # ...through the centre, plus 1 mm across
-    assert np.allclose(out, make_T(np.eye(3), [0.001, 0.0, 0.0]), atol=1e-9)
+    out, kept = _without_turn_about(motion, axis, centre)  # ...through the centre, plus 1 mm across
+    assert kept == 0.0 and np.allclose(out, make_T(np.eye(3), [0.001, 0.0, 0.0]), atol=1e-9)
     tilt = make_T(so3_exp([0.1, 0.0, 0.0]), [0.0, 0.0, 0.0])  # a turn across the axis stays
-    assert np.allclose(_without_turn_about(tilt, axis, np.zeros(3)), tilt, atol=1e-12)
+    assert np.allclose(_without_turn_about(tilt, axis, np.zeros(3))[0], tilt, atol=1e-12)
+    # A leak keeps its fraction of the turn, about the same centre, within the room it is given.
+    for leak, want in ((TurnLeak(gain=0.1), 0.02), (TurnLeak(gain=0.1, lo_rad=-0.01, hi_rad=0.005), 0.005)):
+        out, kept = _without_turn_about(motion, axis, centre, leak)
+        assert np.isclose(kept, want)
+        kept_turn = make_T(np.eye(3), centre) @ make_T(so3_exp([0.0, want, 0.0]), [0.0, 0.0, 0.0]) @ make_T(np.eye(3), -centre)
+        assert np.allclose(out, make_T(np.eye(3), [0.001, 0.0, 0.0]) @ kept_turn, atol=1e-9)
     # Two flat faces along the axis (a box's corner): the turn is fixed by them.
     u = np.linspace(-0.02, 0.02, 30)  # a 40 mm square section, like the rectangle's long side
     box_pts = np.vstack([np.column_stack([np.full(30, -0.02), np.full(30, 0.035), 0.6 + u]),

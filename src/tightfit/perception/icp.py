@@ -6,6 +6,8 @@ too few observed points fit it (fitness) or the depth image no longer agrees wit
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -61,7 +63,8 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
              others: list[tuple[str, NDArray]] = (), keep_start: bool = False,
              remap_degenerate: bool = False, rivals: list[NDArray] = (),
              start_margin: float = 0.0, hold_weak_turn: float = 0.0,
-             weak_slide_anchor: NDArray | None = None, weak_slide_ratio: float = 0.0) -> tuple[NDArray, float, float]:
+             weak_slide_anchor: NDArray | None = None, weak_slide_ratio: float = 0.0,
+             turn_leak: TurnLeak | None = None) -> tuple[NDArray, float, float]:
     """One frame of point-to-plane ICP from T_prev: (new pose, ICP fitness, depth agreement).
 
     The model is rendered at T_prev (its visible surface only); observed points inside the
@@ -88,8 +91,11 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     constrained direction, that turn stays at the start. The pear's near-round outline (0.01-0.04
     from the camera; rectangle 0.06-0.12, triangle ~0.09) let ICP walk its yaw 30 deg in a
     second while the fingers held it fast (traced, pear seed 3: truth minus flange yaw constant
-    to 0.1 deg).
+    to 0.1 deg). turn_leak: where that turn is held, a fraction of it is kept all the same (see
+    TurnLeak; its `kept` is set to what the returned pose kept).
     """
+    if turn_leak is not None:
+        turn_leak.kept = 0.0
     o3d = open3d()
     view = _render_in_view(renderer, m, T_prev, K)
     if view is None:
@@ -137,13 +143,13 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     held_axis = _weak_own_axis(T_prev, model_pts, normals, c, m.radius_m, hold_weak_turn) if hold_weak_turn > 0 else None
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
-        motion = inv(np.asarray(r.transformation))
+        motion, kept = inv(np.asarray(r.transformation)), 0.0
         if PROJECTIVE_REFINE_ITERATIONS:
             motion = _projective_refine(motion, model_pts, normals, frame.depth_m, K, c, m.radius_m)
         if remap_degenerate:
             motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m)
         if held_axis is not None:
-            motion = _without_turn_about(motion, held_axis, c)
+            motion, kept = _without_turn_about(motion, held_axis, c, turn_leak)
         if weak_slide_anchor is not None and weak_slide_ratio > 0:
             motion = _weak_slides_damped(motion, normals, c, weak_slide_anchor, m.centre, weak_slide_ratio)
         T_new = motion @ T_prev
@@ -151,6 +157,8 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         agree, _ = depth_agreement(d_new, d_obs, tol_m)
         if best is None or agree > best[2] - (start_margin if best[0] is T_prev else 0.0):
             best = (T_new, float(r.fitness), float(agree))
+            if turn_leak is not None:
+                turn_leak.kept = kept
     return best
 
 
@@ -270,13 +278,29 @@ def _weak_slides_damped(motion: NDArray, normals: NDArray, c: NDArray, T_anchor:
     return out
 
 
-def _without_turn_about(motion: NDArray, axis: NDArray, centre: NDArray) -> NDArray:
-    """The motion (camera frame) with its turn about axis through centre taken out."""
+@dataclass
+class TurnLeak:
+    """Where icp_step holds a weak own turn (hold_weak_turn), the fraction `gain` of ICP's turn
+    about that axis is kept all the same, clipped to [lo_rad, hi_rad] (the room a caller's budget
+    leaves); icp_step sets `kept` (rad) to the turn its returned pose kept (0: none, or the start won)."""
+
+    gain: float
+    lo_rad: float = -np.inf
+    hi_rad: float = np.inf
+    kept: float = 0.0
+
+
+def _without_turn_about(motion: NDArray, axis: NDArray, centre: NDArray,
+                        leak: TurnLeak | None = None) -> tuple[NDArray, float]:
+    """The motion (camera frame) with its turn about axis through centre taken out, but for the
+    part a leak keeps: (motion, the turn kept in rad)."""
     R = motion[:3, :3]
     w = so3_log(R)
-    R2 = so3_exp(w - (w @ axis) * axis)
+    turn = float(w @ axis)
+    kept = 0.0 if leak is None else float(np.clip(leak.gain * turn, leak.lo_rad, leak.hi_rad))
+    R2 = so3_exp(w - (turn - kept) * axis)
     moved_centre = R @ centre + motion[:3, 3]
-    return make_T(R2, moved_centre - R2 @ centre)
+    return make_T(R2, moved_centre - R2 @ centre), kept
 
 
 OTHER_OBJECT_TOL_M = 0.004  # choice: depth noise at ~0.7 m plus the other object's tracking error

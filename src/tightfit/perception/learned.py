@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from tightfit.perception.icp import icp_step
+from tightfit.perception.icp import TurnLeak, icp_step
 from tightfit.perception.models import ObjectModel, PerceptionError
 from tightfit.perception.network import MAX_ROT_RAD, MAX_TRANS_M, to_input
 from tightfit.perception.render import PriorRenderer, crop_observed, crop_window_for
@@ -63,6 +63,15 @@ HOLD_WEAK_TURN = 0.05
 # sides fix the turn at all, only the pear is held; the circles' (~0.002) is held too, which changes
 # nothing seen, but own_turn_scan_applies then holds for them and the controller rescans them.
 HOLD_WEAK_TURN_OUTLINE_BELOW = 0.14
+# The hold leaks (weak_turn_gain): WEAK_TURN_GAIN of ICP's turn about the held own axis is kept each
+# frame, a low-pass of what ICP sees there, but no more than WEAK_TURN_ROOM_RAD in all either way
+# since the object was (re)initialised or a rescan pinned its turn down. A carried pear's held turn
+# follows the hand's motion through the arm's nominal model, and that model's own turn error walked
+# it 0.1 -> 1.0 deg off over 10 s of carrying, while ICP's answer each frame was minus that error
+# to within 0.1-0.3 deg (sd) (traced, tracker benchmark carry seed 9202). The room bounds what a
+# walking ICP (30 deg in a second, see icp_step) can take it to.
+WEAK_TURN_GAIN = 0.05
+WEAK_TURN_ROOM_RAD = float(np.radians(2.0))
 # Where the turn is held, a scan on request (rescan_own_turn, which the controller calls with the
 # hand still) looks for it: each candidate turn about the own axis, its other directions refined by
 # held-turn ICP, is scored by the mean depth residual (clipped at RESIDUAL_CLIP_M). Traced, learned
@@ -136,7 +145,7 @@ class LearnedTracker(Tracker):
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
                  smooth_gain: float | None = None, static_window: int | None = None,
                  pixel_aligned: bool = False, weak_slide_ratio: float = 0.0,
-                 static_pixel_aligned: bool = False) -> None:
+                 static_pixel_aligned: bool = False, weak_turn_gain: float = 0.0) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -153,7 +162,12 @@ class LearnedTracker(Tracker):
         weak_slide_ratio (an option, 0: off): on a held peg that is not round, the slides the visible
         surface fixes poorly (under 10 % of the best one) are pulled toward the carried prediction, a
         prior of this weight beside ICP's measurement (icp._weak_slides_damped). At 0.02 the carried
-        triangle's frame-to-frame jitter fell from 0.58 to 0.12 mm, but it cost insertions (README)."""
+        triangle's frame-to-frame jitter fell from 0.58 to 0.12 mm, but it cost insertions (README).
+        weak_turn_gain (0: the held turn stays at the prediction): on an object that is not round
+        whose own turn is held (the pear), keep this fraction of ICP's turn about that axis each
+        frame, within WEAK_TURN_ROOM_RAD in all (e.g. WEAK_TURN_GAIN)."""
+        if not 0.0 <= weak_turn_gain <= 1.0:
+            raise ValueError(f"weak_turn_gain must be in [0, 1] (0: off), got {weak_turn_gain}")
         if weak_slide_ratio < 0:
             raise ValueError(f"weak_slide_ratio must be >= 0 (0: off), got {weak_slide_ratio}")
         if smooth_gain is not None and not 0.0 < smooth_gain <= 1.0:
@@ -197,6 +211,19 @@ class LearnedTracker(Tracker):
                                      if icp_polish else None)
         # The depth agreement of each held object's last frames (see RESCAN_BELOW_AGREEMENT).
         self._held_agreement = {m.name: deque(maxlen=RESCAN_AGREEMENT_FRAMES) for m in models}
+        self.weak_turn_gain = weak_turn_gain
+        self._turn_leaked = {m.name: 0.0 for m in models}  # rad, against WEAK_TURN_ROOM_RAD
+
+    def _on_initialized(self, names: list[str]) -> None:
+        for n in names:
+            self._turn_leaked[n] = 0.0
+
+    def _turn_leak(self, name: str) -> TurnLeak | None:
+        """The leak of a held own turn for this frame's polish, or None (see weak_turn_gain)."""
+        if self.weak_turn_gain <= 0 or self._hold_weak_turn[name] <= 0 or self.models[name].axis_symmetric:
+            return None
+        spent = self._turn_leaked[name]
+        return TurnLeak(self.weak_turn_gain, -WEAK_TURN_ROOM_RAD - spent, WEAK_TURN_ROOM_RAD - spent)
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
         K = self.camera.intrinsics
@@ -246,6 +273,7 @@ class LearnedTracker(Tracker):
                 # often closer, and an unchecked network step (a peg half inside its hole reads
                 # as a shorter one) slid a peg 6 mm down its axis and lost it.
                 others = [(n, T_o) for n, T_o in T_cam_prev.items() if n != name]
+                leak = self._turn_leak(name)
                 # Poorly constrained directions stay at the carried prediction only for a round
                 # peg (its side under the palm does not fix its slide along its axis; without
                 # this, large and small circle seed 0 failed). On a prism the frozen directions
@@ -260,7 +288,7 @@ class LearnedTracker(Tracker):
                                        hold_weak_turn=self._hold_weak_turn[name],
                                        weak_slide_anchor=(T_pred if self.is_carried(name)
                                                           and not self.models[name].axis_symmetric else None),
-                                       weak_slide_ratio=self.weak_slide_ratio)
+                                       weak_slide_ratio=self.weak_slide_ratio, turn_leak=leak)
                 # The bound is on the motion since the previous frame, not on the correction of
                 # the network's answer: the network's own rotation noise must be undoable.
                 if T_icp is not T and _moved_too_far(T_pred, T_icp, self.models[name]):
@@ -270,9 +298,13 @@ class LearnedTracker(Tracker):
                     # seeds 7 and 11: the re-grasp then knocked the peg over).
                     T_icp = (self._bounded_step(name, T_pred, T_icp, T, win, o_d)
                              if self.is_carried(name) else T)
+                    if leak is not None:
+                        leak.kept = 0.0  # the bounded step leaves out the own turn
                 if T_icp is not T:
                     T = T_icp
                     self.polish_kept += 1
+                    if leak is not None:
+                        self._turn_leaked[name] += leak.kept
                 if self.smooth_gain.get(name, 1.0) < 1.0:
                     T = _smoothed(T_pred, T, self.models[name], self.smooth_gain[name])
             _, d_new, _ = self.renderer.render(name, T, K, win)
@@ -333,6 +365,8 @@ class LearnedTracker(Tracker):
         best, held = int(np.argmin(r)), len(r) // 2
         self.last_own_turn_sure = k is not None or (abs(best - held) <= 1 and bool(np.isfinite(r[best]))
                                                     and _sharp_dip(turns, r, best))
+        if self.last_own_turn_sure:
+            self._turn_leaked[name] = 0.0  # pinned down: the leak's room starts afresh
         if k is None:
             return 0.0
         # Between the candidates: the bottom of the parabola through the dip and its neighbours
@@ -354,7 +388,7 @@ class LearnedTracker(Tracker):
         if self.models[name].axis_symmetric or not self.own_turn_scan_applies(name):
             return False
         s = self._state[name]
-        T_before, sure = s.T_cam_obj.copy(), self.last_own_turn_sure
+        T_before, sure, leaked = s.T_cam_obj.copy(), self.last_own_turn_sure, self._turn_leaked[name]
         turned = self.rescan_own_turn(name) != 0.0
         self.last_own_turn_sure = sure  # the controller's own scans set it; this one is the tracker's
         if turned:
@@ -366,7 +400,7 @@ class LearnedTracker(Tracker):
                 s.confidence = float(agree)
                 self.turns_found += 1
                 return True
-        s.T_cam_obj = T_before
+        s.T_cam_obj, self._turn_leaked[name] = T_before, leaked
         return False
 
     def _bounded_step(self, name: str, T_pred: NDArray, T_icp: NDArray, T_start: NDArray, win, o_d: NDArray) -> NDArray:
