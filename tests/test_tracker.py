@@ -550,7 +550,7 @@ def test_a_scan_takes_a_shallow_dip_near_the_held_turn_and_answers_between_candi
     assert k == i[2] and np.degrees(turns[k] + _vertex_offset(v, k) * SCAN_STEP_RAD) == pytest.approx(2.3, abs=0.25)
 
 
-def _learned_tracker_turned_about_the_peg_axis(wc, peg_name: str, deg: float):
+def _learned_tracker_turned_about_the_peg_axis(wc, peg_name: str, deg: float, **tracker_kwargs):
     """A learned tracker on the workcell started with the peg turned `deg` about its own axis
     (the hole at its true pose); with the models, the true peg pose and its yaw error (deg)."""
     from tightfit.perception import learned
@@ -562,7 +562,7 @@ def _learned_tracker_turned_about_the_peg_axis(wc, peg_name: str, deg: float):
     T0 = gt.T_world_peg()
     R = so3_exp(T0[:3, 2] * np.radians(deg))
     c = T0[:3, :3] @ peg.centre + T0[:3, 3]
-    tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,))
+    tr = learned.LearnedTracker(wc.robot.camera, wc.robot.clock, [peg, hole], static=(hole.name,), **tracker_kwargs)
     tr.initialize({peg.name: make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c), hole.name: gt.T_world_hole()})
 
     def yaw_off() -> float:
@@ -593,6 +593,35 @@ def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():
     round_peg, round_hole = workcell_models("small_circle")
     tr = learned.LearnedTracker(SimpleNamespace(T_world_cam=np.eye(4)), None, [round_peg, round_hole])
     assert not tr.own_turn_scan_applies(round_peg.name) and tr.rescan_own_turn(round_peg.name) == 0.0
+
+
+@pytest.mark.parametrize("leak", [False, True])
+def test_a_pears_held_turn_leaks_toward_icps_within_its_room(leak):
+    """The pear's own turn is held at the prediction; with weak_turn_gain a fraction of ICP's turn
+    leaks through each frame where the view fixes it (a pear standing in view): 1.2 deg off, it
+    comes back; 5 deg off, only the room's 2 deg, until a rescan pins the turn down and the room
+    starts afresh. Without the leak the held turn stays where it was."""
+    from tightfit.perception import learned
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    gain = learned.WEAK_TURN_GAIN if leak else 0.0
+    room = np.degrees(learned.WEAK_TURN_ROOM_RAD)
+    wc = Workcell(WorkcellConfig(peg="pear", seed=3))
+    try:
+        tr, peg, _, yaw_off = _learned_tracker_turned_about_the_peg_axis(wc, "pear", 1.2, weak_turn_gain=gain)
+        tr.spin(60 / 30)
+        assert (abs(yaw_off()) < 0.4) if leak else (abs(yaw_off() - 1.2) < 0.1), yaw_off()
+        tr, peg, _, yaw_off = _learned_tracker_turned_about_the_peg_axis(wc, "pear", 5.0, weak_turn_gain=gain)
+        tr.spin(90 / 30)
+        assert abs(yaw_off() - (5.0 - room if leak else 5.0)) < 0.1, yaw_off()
+        assert abs(np.degrees(tr._turn_leaked[peg.name])) == pytest.approx(room if leak else 0.0, abs=1e-6)
+        if leak:
+            tr.rescan_own_turn(peg.name)
+            assert tr.last_own_turn_sure and tr._turn_leaked[peg.name] == 0.0 and abs(yaw_off()) < 1.0
+    finally:
+        wc.close()
+    with pytest.raises(ValueError, match="weak_turn_gain"):
+        learned.LearnedTracker(SimpleNamespace(T_world_cam=np.eye(4)), None, [peg], weak_turn_gain=1.5)
 
 
 def test_a_held_prism_that_agrees_poorly_is_rescanned_and_its_turn_found():

@@ -140,7 +140,11 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         # and a render, was a fifth of the learned tracker's time there).
         p2p = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPoint())
         candidates = [p2p] if diverged else [reg, p2p]
-    held_axis = _weak_own_axis(T_prev, model_pts, normals, c, m.radius_m, hold_weak_turn) if hold_weak_turn > 0 else None
+    held_axis, leak = None, None
+    if hold_weak_turn > 0:
+        view = _own_turn_view(T_prev, model_pts, normals, c, m.radius_m)
+        held_axis = T_prev[:3, 2] if view < hold_weak_turn else None
+        leak = turn_leak if turn_leak is not None and view >= turn_leak.view_above else None
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
         motion, kept = inv(np.asarray(r.transformation)), 0.0
@@ -149,7 +153,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         if remap_degenerate:
             motion = _well_constrained_part(motion, r, model_pts, normals, c, m.radius_m)
         if held_axis is not None:
-            motion, kept = _without_turn_about(motion, held_axis, c, turn_leak)
+            motion, kept = _without_turn_about(motion, held_axis, c, leak)
         if weak_slide_anchor is not None and weak_slide_ratio > 0:
             motion = _weak_slides_damped(motion, normals, c, weak_slide_anchor, m.centre, weak_slide_ratio)
         T_new = motion @ T_prev
@@ -244,14 +248,20 @@ def _well_constrained_part(motion: NDArray, reg, model_pts: NDArray, normals: ND
     return make_T(R2, xi[3:] + centre - R2 @ centre)
 
 
+def _own_turn_view(T_prev: NDArray, model_pts: NDArray, normals: NDArray, centre: NDArray, radius_m: float) -> float:
+    """How well the visible surface constrains a turn about the object's own axis: its
+    point-to-plane information as a fraction of the best constrained direction's."""
+    J = np.hstack([np.cross(model_pts - centre, normals) / radius_m, normals])
+    H = J.T @ J
+    e = np.concatenate([T_prev[:3, 2], np.zeros(3)])
+    return float(e @ H @ e / max(float(np.linalg.eigvalsh(H)[-1]), 1e-300))
+
+
 def _weak_own_axis(T_prev: NDArray, model_pts: NDArray, normals: NDArray, centre: NDArray, radius_m: float,
                    ratio: float) -> NDArray | None:
     """The object's own axis (camera frame) if the visible surface constrains a turn about it
     less than ratio of its best constrained direction (point-to-plane information), else None."""
-    J = np.hstack([np.cross(model_pts - centre, normals) / radius_m, normals])
-    H = J.T @ J
-    e = np.concatenate([T_prev[:3, 2], np.zeros(3)])
-    return T_prev[:3, 2] if e @ H @ e < ratio * np.linalg.eigvalsh(H)[-1] else None
+    return T_prev[:3, 2] if _own_turn_view(T_prev, model_pts, normals, centre, radius_m) < ratio else None
 
 
 WEAK_SLIDE_BELOW = 0.1  # choice: only a slide fixed less than this fraction of the best one is damped
@@ -280,13 +290,15 @@ def _weak_slides_damped(motion: NDArray, normals: NDArray, c: NDArray, T_anchor:
 
 @dataclass
 class TurnLeak:
-    """Where icp_step holds a weak own turn (hold_weak_turn), the fraction `gain` of ICP's turn
-    about that axis is kept all the same, clipped to [lo_rad, hi_rad] (the room a caller's budget
-    leaves); icp_step sets `kept` (rad) to the turn its returned pose kept (0: none, or the start won)."""
+    """Where icp_step holds a weak own turn (hold_weak_turn) that the view still constrains at
+    view_above or more (_own_turn_view), the fraction `gain` of ICP's turn about that axis is kept
+    all the same, clipped to [lo_rad, hi_rad] (the room a caller's budget leaves); icp_step sets
+    `kept` (rad) to the turn its returned pose kept (0: none, or the start won)."""
 
     gain: float
     lo_rad: float = -np.inf
     hi_rad: float = np.inf
+    view_above: float = 0.0
     kept: float = 0.0
 
 

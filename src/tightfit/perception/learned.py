@@ -68,10 +68,15 @@ HOLD_WEAK_TURN_OUTLINE_BELOW = 0.14
 # since the object was (re)initialised or a rescan pinned its turn down. A carried pear's held turn
 # follows the hand's motion through the arm's nominal model, and that model's own turn error walked
 # it 0.1 -> 1.0 deg off over 10 s of carrying, while ICP's answer each frame was minus that error
-# to within 0.1-0.3 deg (sd) (traced, tracker benchmark carry seed 9202). The room bounds what a
-# walking ICP (30 deg in a second, see icp_step) can take it to.
+# to within 0.1-0.3 deg (sd) (traced, tracker benchmark carry seed 9202; its view of that turn,
+# icp._own_turn_view, 0.034). Only where the view fixes the turn at WEAK_TURN_VIEW_ABOVE or more:
+# turned in the fingers (in-hand sequence, seed 9102) the view fell to 0.012-0.013, ICP's turn
+# there scattered 2-7 deg (sd) frame to frame and pulled away from the truth, and leaking it took
+# the held turn's mean error from 3.0 to 3.9 deg. The room bounds what a walking ICP (30 deg in a
+# second, see icp_step) can take it to.
 WEAK_TURN_GAIN = 0.05
 WEAK_TURN_ROOM_RAD = float(np.radians(2.0))
+WEAK_TURN_VIEW_ABOVE = 0.02
 # Where the turn is held, a scan on request (rescan_own_turn, which the controller calls with the
 # hand still) looks for it: each candidate turn about the own axis, its other directions refined by
 # held-turn ICP, is scored by the mean depth residual (clipped at RESIDUAL_CLIP_M). Traced, learned
@@ -165,7 +170,8 @@ class LearnedTracker(Tracker):
         triangle's frame-to-frame jitter fell from 0.58 to 0.12 mm, but it cost insertions (README).
         weak_turn_gain (0: the held turn stays at the prediction): on an object that is not round
         whose own turn is held (the pear), keep this fraction of ICP's turn about that axis each
-        frame, within WEAK_TURN_ROOM_RAD in all (e.g. WEAK_TURN_GAIN)."""
+        frame where the view fixes it at WEAK_TURN_VIEW_ABOVE or more, within WEAK_TURN_ROOM_RAD in
+        all (e.g. WEAK_TURN_GAIN)."""
         if not 0.0 <= weak_turn_gain <= 1.0:
             raise ValueError(f"weak_turn_gain must be in [0, 1] (0: off), got {weak_turn_gain}")
         if weak_slide_ratio < 0:
@@ -223,7 +229,8 @@ class LearnedTracker(Tracker):
         if self.weak_turn_gain <= 0 or self._hold_weak_turn[name] <= 0 or self.models[name].axis_symmetric:
             return None
         spent = self._turn_leaked[name]
-        return TurnLeak(self.weak_turn_gain, -WEAK_TURN_ROOM_RAD - spent, WEAK_TURN_ROOM_RAD - spent)
+        return TurnLeak(self.weak_turn_gain, -WEAK_TURN_ROOM_RAD - spent, WEAK_TURN_ROOM_RAD - spent,
+                        view_above=WEAK_TURN_VIEW_ABOVE)
 
     def _track(self, frame: RGBDFrame, T_cam_prev: dict[str, NDArray]) -> dict:
         K = self.camera.intrinsics
