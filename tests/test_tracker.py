@@ -284,12 +284,14 @@ def test_learned_tracker_refuses_a_smoothing_gain_outside_0_1():
         LearnedTracker(None, None, list(workcell_models("pear")), weak_slide_ratio=-0.1)
 
 
-def test_by_default_only_round_moving_objects_are_smoothed():
+def test_by_default_only_near_round_moving_objects_are_smoothed():
+    """Round pegs and the pear (whose own turn is held) are smoothed; prisms and static holes not."""
     from tightfit.perception.learned import SMOOTH_GAIN, LearnedTracker
-    from tightfit.sim.tracking_models import workcell_models
+    from tightfit.sim.tracking_models import hexagon_profile, workcell_models
 
     cam = SimpleNamespace(T_world_cam=np.eye(4))  # the constructor reads only the camera's pose
-    for peg, gain in (("small_circle", SMOOTH_GAIN), ("pear", 1.0), ("rectangle", 1.0)):
+    for peg, gain in (("small_circle", SMOOTH_GAIN), ("pear", SMOOTH_GAIN), ("rectangle", 1.0),
+                      ("triangle", 1.0), (hexagon_profile(), 1.0)):
         peg_m, hole_m = workcell_models(peg)
         tr = LearnedTracker(cam, None, [peg_m, hole_m], static=(hole_m.name,))
         assert tr.smooth_gain == {peg_m.name: gain}  # the static hole is never smoothed
@@ -580,7 +582,8 @@ def test_a_rescan_finds_a_pears_held_turn_and_a_round_peg_gets_none():
 
     wc = Workcell(WorkcellConfig(peg="pear", seed=3))
     try:
-        tr, peg, hole, yaw_off = _learned_tracker_turned_about_the_peg_axis(wc, "pear", 5.0)
+        # The leak of the held turn off (weak_turn_gain=0): the scan alone finds the turn.
+        tr, peg, hole, yaw_off = _learned_tracker_turned_about_the_peg_axis(wc, "pear", 5.0, weak_turn_gain=0.0)
         tr.spin(3 / 30)
         assert abs(yaw_off() - 5.0) < 0.1  # held
         assert tr.own_turn_scan_applies(peg.name) and not tr.own_turn_scan_applies(hole.name)

@@ -123,10 +123,13 @@ RESCAN_AGREEMENT_FRAMES = 15
 # noise (a small circle standing on the table: 0.056 mm per axis from frame to frame, 0.01 mm of
 # bias); beyond it the tracker follows at once. Tracker benchmark at 2a17dcd, carried pegs, every
 # peg smoothed: 0.047-0.072 mm / 0.04-0.42 deg against 0.053-0.094 / 0.06-0.43 off, ADD-S up by up
-# to 0.009. By default only round (axis-symmetric) pegs are smoothed: the servo loops close on the
-# carried peg's pose, and smoothing every peg inserted 17 of the insertion benchmark's first 21
-# learned trials against 19 without (the rectangles failed), while the round pegs alone, all 24
-# seeds, inserted 24/24 as without, medians 56.6 / 50.8 s against 58.8 / 53.3 (README).
+# to 0.009. By default only the near-round outlines are smoothed (round pegs, and those whose own
+# turn is held: the pear): the servo loops close on the carried peg's pose, and smoothing every peg
+# inserted 17 of the insertion benchmark's first 21 learned trials against 19 without (the
+# rectangles failed), while the round pegs alone, all 24 seeds, inserted 24/24 as without, medians
+# 56.6 / 50.8 s against 58.8 / 53.3 (README). The pear, with the leak of its held turn
+# (weak_turn_gain), 16/16 on seeds 0-15, median 43.6 s against 51.2 for the committed rows; the
+# leak alone 14/16 (README).
 SMOOTH_GAIN = 0.5
 SMOOTH_WITHIN_M = 0.0004
 SMOOTH_WITHIN_RAD = float(np.radians(0.4))
@@ -150,7 +153,7 @@ class LearnedTracker(Tracker):
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
                  smooth_gain: float | None = None, static_window: int | None = None,
                  pixel_aligned: bool = False, weak_slide_ratio: float = 0.0,
-                 static_pixel_aligned: bool = False, weak_turn_gain: float = 0.0) -> None:
+                 static_pixel_aligned: bool = False, weak_turn_gain: float = WEAK_TURN_GAIN) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
         more) is 5-7 mm and 5-8 deg off on a carried peg (benchmarks/results/tracker.json), too
@@ -160,7 +163,7 @@ class LearnedTracker(Tracker):
         undo every frame. rotation_weights (e.g. DEPTH_WEIGHTS): after those steps a second
         network, re-rendered at the new pose, gives the rotation (its translation is not used).
         smooth_gain: None (default) smooths noise-sized moves of the round (axis-symmetric) objects
-        with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
+        and of those whose own turn is held (HOLD_WEAK_TURN_OUTLINE_BELOW: the pear) with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
         pixel_aligned: the polish of every object renders on the camera's own pixel grid instead of
         resampled to ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion
         status); static_pixel_aligned (an option, off too): that of the static objects only.
@@ -168,10 +171,10 @@ class LearnedTracker(Tracker):
         surface fixes poorly (under 10 % of the best one) are pulled toward the carried prediction, a
         prior of this weight beside ICP's measurement (icp._weak_slides_damped). At 0.02 the carried
         triangle's frame-to-frame jitter fell from 0.58 to 0.12 mm, but it cost insertions (README).
-        weak_turn_gain (0: the held turn stays at the prediction): on an object that is not round
-        whose own turn is held (the pear), keep this fraction of ICP's turn about that axis each
-        frame where the view fixes it at WEAK_TURN_VIEW_ABOVE or more, within WEAK_TURN_ROOM_RAD in
-        all (e.g. WEAK_TURN_GAIN)."""
+        weak_turn_gain (default WEAK_TURN_GAIN; 0: the held turn stays at the prediction): on an
+        object that is not round whose own turn is held (the pear), keep this fraction of ICP's turn
+        about that axis each frame where the view fixes it at WEAK_TURN_VIEW_ABOVE or more, within
+        WEAK_TURN_ROOM_RAD in all."""
         if not 0.0 <= weak_turn_gain <= 1.0:
             raise ValueError(f"weak_turn_gain must be in [0, 1] (0: off), got {weak_turn_gain}")
         if weak_slide_ratio < 0:
@@ -204,12 +207,13 @@ class LearnedTracker(Tracker):
         self.polish_kept = 0
         self.turns_found = 0  # carried objects kept from a weak-evidence loss by _found_turned
         self.weak_slide_ratio = weak_slide_ratio
-        self.smooth_gain = {m.name: (smooth_gain if smooth_gain is not None
-                                     else SMOOTH_GAIN if m.axis_symmetric else 1.0)
-                            for m in models if m.name not in static}  # a static one's are averaged already
         self._hold_weak_turn = {m.name: HOLD_WEAK_TURN if m.name not in static
                                 and m.own_turn_observability < HOLD_WEAK_TURN_OUTLINE_BELOW else 0.0
                                 for m in models}
+        self.smooth_gain = {m.name: (smooth_gain if smooth_gain is not None
+                                     else SMOOTH_GAIN if m.axis_symmetric or self._hold_weak_turn[m.name] > 0
+                                     else 1.0)
+                            for m in models if m.name not in static}  # a static one's are averaged already
         self.renderer = PriorRenderer(models)
         self._icp_renderer = (PriorRenderer(models, crop_px=ICP_RENDER_PX, pixel_aligned=pixel_aligned)
                               if icp_polish else None)
@@ -544,7 +548,7 @@ def _smoothed(T_pred: NDArray, T_new: NDArray, m: ObjectModel, gain: float) -> N
     """T_new, or where it moved from the prediction by no more than the depth noise, the fraction
     gain of the way there from T_pred. The turn about the object's own axis is not smoothed: a
     round object's is unseen, and where the view hardly fixes it (the pear) the polish holds it at
-    the prediction already (HOLD_WEAK_TURN)."""
+    the prediction already, but for a low-passed leak (HOLD_WEAK_TURN, weak_turn_gain)."""
     dt, dw = delta_between(T_pred, T_new, m.centre)
     dw_own = _own_turn(dw, T_pred)
     dw_seen = dw - dw_own
