@@ -127,9 +127,9 @@ RESCAN_AGREEMENT_FRAMES = 15
 # turn is held: the pear): the servo loops close on the carried peg's pose, and smoothing every peg
 # inserted 17 of the insertion benchmark's first 21 learned trials against 19 without (the
 # rectangles failed), while the round pegs alone, all 24 seeds, inserted 24/24 as without, medians
-# 56.6 / 50.8 s against 58.8 / 53.3 (README). The pear, with the leak of its held turn
-# (weak_turn_gain), 16/16 on seeds 0-15, median 43.6 s against 51.2 for the committed rows; the
-# leak alone 14/16 (README).
+# 56.6 / 50.8 s against 58.8 / 53.3 (README). The pear smoothed, with the leak of its held turn
+# (weak_turn_gain), 16/16 on seeds 0-15, median 43.6 s, against the default's 15/16, 52.9 s on the
+# same machine; the leak alone 14/16, 50.4 s (README, Insertion status).
 SMOOTH_GAIN = 0.5
 SMOOTH_WITHIN_M = 0.0004
 SMOOTH_WITHIN_RAD = float(np.radians(0.4))
