@@ -29,7 +29,8 @@ import tightfit  # noqa: E402,F401
 from _common import write_result  # noqa: E402
 from tightfit.experiments.tracker_eval import Recording, run_sequence, sequence_metrics  # noqa: E402
 from tightfit.perception.icp import ICPTracker  # noqa: E402
-from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS, SMOOTH_GAIN, LearnedTracker  # noqa: E402
+from tightfit.perception.learned import (DEFAULT_WEIGHTS, DEPTH_WEIGHTS, SMOOTH_GAIN, WEAK_TURN_GAIN,  # noqa: E402
+                                         WEAK_TURN_ROOM_RAD, LearnedTracker)
 from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcell_models  # noqa: E402
 
 STATIC_WINDOW = 100  # the static_window option's columns: the hole's running mean, then of the last ~100
@@ -201,8 +202,11 @@ def main() -> None:
                    "back, then suddenly (0.07 in 0.15 s); yaw_*: the turn about the peg's own axis alone",
         "trackers": {"learned": "the default LearnedTracker: one network step, then a gated point-to-plane ICP "
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
-                                "8 mm / 6 deg since the previous frame); on a round peg a noise-sized move from the "
-                                f"prediction (under 0.4 mm / 0.4 deg) is taken {SMOOTH_GAIN} of the way (smoothing)",
+                                "8 mm / 6 deg since the previous frame); on a round peg and the pear a noise-sized move "
+                                f"from the prediction (under 0.4 mm / 0.4 deg) is taken {SMOOTH_GAIN} of the way "
+                                "(smoothing); the pear's weakly seen own turn is held at the prediction but for "
+                                f"{WEAK_TURN_GAIN} of ICP's turn each frame, within "
+                                f"{np.degrees(WEAK_TURN_ROOM_RAD):.0f} deg (weak_turn_gain)",
                      "learned_unsmoothed": "as learned, with smooth_gain=1.0: no smoothing on any peg",
                      "learned_smoothed": f"as learned, with smooth_gain={SMOOTH_GAIN}: every peg smoothed, not only "
                                          "the round ones",
