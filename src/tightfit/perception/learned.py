@@ -163,7 +163,8 @@ class LearnedTracker(Tracker):
         undo every frame. rotation_weights (e.g. DEPTH_WEIGHTS): after those steps a second
         network, re-rendered at the new pose, gives the rotation (its translation is not used).
         smooth_gain: None (default) smooths noise-sized moves of the round (axis-symmetric) objects
-        and of those whose own turn is held (HOLD_WEAK_TURN_OUTLINE_BELOW: the pear) with SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
+        and of those whose own turn is held (HOLD_WEAK_TURN_OUTLINE_BELOW: the pear) with
+        SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
         pixel_aligned: the polish of every object renders on the camera's own pixel grid instead of
         resampled to ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion
         status); static_pixel_aligned (an option, off too): that of the static objects only.
