@@ -142,9 +142,9 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         candidates = [p2p] if diverged else [reg, p2p]
     held_axis, leak = None, None
     if hold_weak_turn > 0:
-        view = _own_turn_view(T_prev, model_pts, normals, c, m.radius_m)
-        held_axis = T_prev[:3, 2] if view < hold_weak_turn else None
-        leak = turn_leak if turn_leak is not None and view >= turn_leak.view_above else None
+        turn_view = _own_turn_view(T_prev, model_pts, normals, c, m.radius_m)  # as _weak_own_axis, once
+        held_axis = T_prev[:3, 2] if turn_view < hold_weak_turn else None
+        leak = turn_leak if turn_leak is not None and turn_view >= turn_leak.view_above else None
     for r in candidates:
         # r maps observed points onto the model at T_prev: the object moved by its inverse.
         motion, kept = inv(np.asarray(r.transformation)), 0.0
