@@ -585,7 +585,8 @@ def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
     """A cylinder seen from the side does not fix its turn about its own axis: for a held peg
     that turn is taken out of ICP's answer (about the peg's centre), the rest kept; a box's
     visible faces fix it, and nothing is taken out."""
-    from tightfit.perception.icp import TurnLeak, _weak_own_axis, _without_turn_about
+    from tightfit.perception.icp import TurnLeak, _own_turn_view, _without_turn_about
+    from tightfit.perception.learned import HOLD_WEAK_TURN
 
     a, y = np.meshgrid(np.linspace(-1.2, 1.2, 30), np.linspace(0.0, 0.07, 30))
     r = 0.02  # the peg's own axis along camera y, 0.6 m away, its visible half facing the camera
@@ -593,8 +594,9 @@ def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
     normals = np.column_stack([np.sin(a).ravel(), np.zeros(a.size), -np.cos(a).ravel()])
     centre = np.array([0.0, 0.035, 0.6])
     T_peg = make_T(so3_exp([-np.pi / 2, 0.0, 0.0]), [0.0, 0.0, 0.6])  # its z along camera y
-    axis = _weak_own_axis(T_peg, pts, normals, centre, 0.04, 0.05)
-    assert axis is not None and np.allclose(axis, [0.0, 1.0, 0.0], atol=1e-9)
+    assert _own_turn_view(T_peg, pts, normals, centre, 0.04) < HOLD_WEAK_TURN  # weak: held
+    axis = T_peg[:3, 2]
+    assert np.allclose(axis, [0.0, 1.0, 0.0], atol=1e-9)
     turn = make_T(so3_exp([0.0, 0.2, 0.0]), [0.0, 0.0, 0.0])  # 11 deg about the camera's y...
     motion = make_T(np.eye(3), [0.001, 0.0, 0.0]) @ make_T(np.eye(3), centre) @ turn @ make_T(np.eye(3), -centre)
     out, kept = _without_turn_about(motion, axis, centre)  # ...through the centre, plus 1 mm across
@@ -614,7 +616,7 @@ def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
     box_n = np.vstack([[[-1.0, 0.0, 0.0]] * 30, [[0.0, 0.0, -1.0]] * 30])
     box_pts = np.vstack([box_pts + [0.0, dy, 0.0] for dy in (-0.03, 0.0, 0.03)])
     box_n = np.vstack([box_n] * 3)
-    assert _weak_own_axis(T_peg, box_pts, box_n, centre, 0.04, 0.05) is None
+    assert _own_turn_view(T_peg, box_pts, box_n, centre, 0.04) >= HOLD_WEAK_TURN
 
 
 def test_icp_starts_from_the_rival_the_depth_image_agrees_with():

@@ -142,7 +142,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
         candidates = [p2p] if diverged else [reg, p2p]
     held_axis, leak = None, None
     if hold_weak_turn > 0:
-        turn_view = _own_turn_view(T_prev, model_pts, normals, c, m.radius_m)  # as _weak_own_axis, once
+        turn_view = _own_turn_view(T_prev, model_pts, normals, c, m.radius_m)
         held_axis = T_prev[:3, 2] if turn_view < hold_weak_turn else None
         leak = turn_leak if turn_leak is not None and turn_view >= turn_leak.view_above else None
     for r in candidates:
@@ -255,13 +255,6 @@ def _own_turn_view(T_prev: NDArray, model_pts: NDArray, normals: NDArray, centre
     H = J.T @ J
     e = np.concatenate([T_prev[:3, 2], np.zeros(3)])
     return float(e @ H @ e / max(float(np.linalg.eigvalsh(H)[-1]), 1e-300))
-
-
-def _weak_own_axis(T_prev: NDArray, model_pts: NDArray, normals: NDArray, centre: NDArray, radius_m: float,
-                   ratio: float) -> NDArray | None:
-    """The object's own axis (camera frame) if the visible surface constrains a turn about it
-    less than ratio of its best constrained direction (point-to-plane information), else None."""
-    return T_prev[:3, 2] if _own_turn_view(T_prev, model_pts, normals, centre, radius_m) < ratio else None
 
 
 WEAK_SLIDE_BELOW = 0.1  # choice: only a slide fixed less than this fraction of the best one is damped
