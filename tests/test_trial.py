@@ -647,3 +647,21 @@ def test_a_peg_lost_deep_in_the_hole_is_let_go_and_the_tracker_starts_again_on_t
     assert np.linalg.norm(T_start[:3, 3] - T_hole[:3, 3]) < 0.001
     assert np.linalg.norm(T_peg[:3, 3] - T_hole[:3, 3]) < 0.002
     assert r.success and r.depth_mm > 24.0, r
+
+
+def test_a_spiral_ended_by_a_peg_lost_in_the_hole_is_not_called_a_timeout(monkeypatch) -> None:
+    """The spiral's lost_inside hands over a peg the tracker lost deep in the hole: it is let go
+    there, and where it is not seen seated the attempt ends with the reason lost_in_hole, not
+    spiral_timeout (no time ran out)."""
+    import tightfit.control.insert as insert_mod
+    from tightfit.tasks.insertion import default_config
+
+    def spiral_that_loses_the_peg(*args, **kwargs):
+        return kwargs["lost_inside"](np.eye(4))  # last read on the hole's axis at its floor
+
+    monkeypatch.setattr(insert_mod, "spiral_insertion", spiral_that_loses_the_peg)
+    cfg = dataclasses.replace(default_config("large_circle"), recoveries=0)
+    r = run_trial("large_circle", seed=0, tracker="oracle", config=cfg)
+    assert not r.success
+    assert r.reason == "lost_in_hole", r.reason
+    assert [n for n, _ in r.phases][-2:] == ["let_go", "done"]

@@ -480,8 +480,12 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             tracker.carry(peg.peg_name, flange_seen)
             return False
 
+        lost_in_hole = False  # the spiral ended on its lost_inside (for the outcome's reason)
+
         def let_go_lost_in_hole(T_hole_peg: NDArray[np.float64]) -> bool:
             # The spiral's lost_inside: the peg, last read (hole frame) deep in the hole, moved down to its floor.
+            nonlocal lost_in_hole
+            lost_in_hole = True
             T_hole = poses_or_raise(tracker, peg.hole_name)[0]
             T_floor = T_hole_peg.copy()
             T_floor[:3, 3] = 0.0
@@ -524,7 +528,10 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
                                   descend_inside_m_s=config.spiral_descend_inside_m_s,
                                   lost_inside=let_go_lost_in_hole)
         log.phase("done", clock.now())
-        return InsertionOutcome(seated_by_tracker=seated, reason="seated" if seated else "spiral_timeout",
+        # A peg lost deep in the hole, let go and not seen seated there, ended the spiral early:
+        # no timeout (it was labelled one until 2026-12-25).
+        reason = "seated" if seated else "lost_in_hole" if lost_in_hole else "spiral_timeout"
+        return InsertionOutcome(seated_by_tracker=seated, reason=reason,
                                 planning_s=cart.planning_time_s, log=log, wall_s=time.perf_counter() - t_wall,
                                 info={"beta0_deg": float(np.degrees(beta)), "h_m": h, "d_o_m": d_o,
                                       "recoveries": recoveries})
@@ -705,12 +712,13 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             # top face (traced, learned rectangle 6 and triangle 9), where the tracker still sees it.
             T_seen = _standing_still(tracker, peg.peg_name, clock)
             if T_seen is None:
-                after = f" (set down after: {err})" if err is not None else " (set down after a spiral timeout)"
+                after = f" (set down after: {err})" if err is not None else f" (set down after {spiral_end})"
                 raise TrackerLost(f"{peg.peg_name!r} not found after setting it down{after}") from err
             return T_seen, let_go, False
         return peg_pose(), let_go, True
 
     T_table = T_spot = T_peg0  # where to grasp the peg; where it last stood on the table
+    spiral_end = "a spiral timeout"  # how the last spiral ended unseated (put_down_and_look's messages)
     while True:
         err: Exception | None = None
         try:
@@ -718,6 +726,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
             if out.seated_by_tracker or recoveries >= config.recoveries or deadline - clock.now() < RETRY_MIN_S:
                 return out
             # The spiral ran out of time with time to spare: a fresh grasp often goes in.
+            spiral_end = "a let-go in the hole" if out.reason == "lost_in_hole" else "a spiral timeout"
         except (TrackerLost, PegDropped, GraspSlipped) as e:
             if recoveries >= config.recoveries:
                 raise
@@ -730,7 +739,7 @@ def insert(arm: Arm, hand: Hand, clock: Clock, tracker: PoseTracker, peg: PegMod
         if tilt > MAX_GRASPABLE_TILT_DEG:
             # Grasping from above along pi_1 needs the peg standing; trying anyway only spends the
             # task's time (traced: triangle seed 0 spent 30 s grasping at a peg on its side).
-            raise InsertionAborted(f"the peg fell over when let go ({let_go}, after {type(err).__name__ if err else 'a spiral timeout'}): "
+            raise InsertionAborted(f"the peg fell over when let go ({let_go}, after {type(err).__name__ if err else spiral_end}): "
                                    f"it lies tilted {tilt:.0f} deg, and the hand grasps only a standing peg") from err
 
 

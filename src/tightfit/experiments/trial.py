@@ -180,7 +180,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     if not success and reason in ("seated",):
         reason = "not_seated"
     in_hand = any(c[1].startswith("hand/") for c in gt.contacts_of(wc.peg_name))
-    if not success and not in_hand and depth_m < 0.005 and reason in ("spiral_timeout", "not_seated", "timeout"):
+    if not success and not in_hand and depth_m < 0.005 and reason in ("spiral_timeout", "lost_in_hole", "not_seated", "timeout"):
         reason = "drop"
     if writer is not None:
         writer.close()
