@@ -86,13 +86,14 @@ def main() -> None:
                 "learned_network_only": LearnedTracker, "icp": ICPTracker,
                 "learned_static_mean": LearnedTracker, "icp_static_mean": ICPTracker,
                 "learned_static_aligned": LearnedTracker, "icp_static_aligned": ICPTracker,
-                "learned_pixel_aligned": LearnedTracker, "icp_pixel_aligned": ICPTracker,
+                "learned_resampled": LearnedTracker, "icp_pixel_aligned": ICPTracker,
                 "learned_weak_slide": LearnedTracker}
     kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
               "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {},
               "learned_static_mean": {"static_window": STATIC_WINDOW}, "icp_static_mean": {"static_window": STATIC_WINDOW},
-              "learned_static_aligned": {"static_pixel_aligned": True}, "icp_static_aligned": {"static_pixel_aligned": True},
-              "learned_pixel_aligned": {"pixel_aligned": True}, "icp_pixel_aligned": {"pixel_aligned": True},
+              "learned_static_aligned": {"pixel_aligned": False, "static_pixel_aligned": True},
+              "icp_static_aligned": {"static_pixel_aligned": True},
+              "learned_resampled": {"pixel_aligned": False}, "icp_pixel_aligned": {"pixel_aligned": True},
               "learned_weak_slide": {"weak_slide_ratio": WEAK_SLIDE_RATIO}}
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
@@ -202,7 +203,8 @@ def main() -> None:
                    "back, then suddenly (0.07 in 0.15 s); yaw_*: the turn about the peg's own axis alone",
         "trackers": {"learned": "the default LearnedTracker: one network step, then a gated point-to-plane ICP "
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
-                                "8 mm / 6 deg since the previous frame); on a round peg and the pear a noise-sized move "
+                                "8 mm / 6 deg since the previous frame), its model rendered on the camera's own "
+                                "pixel grid (pixel_aligned); on a round peg and the pear a noise-sized move "
                                 f"from the prediction (under 0.4 mm / 0.4 deg) is taken {SMOOTH_GAIN} of the way "
                                 "(smoothing); the pear's weakly seen own turn is held at the prediction but for "
                                 f"{WEAK_TURN_GAIN} of ICP's turn each frame, within "
@@ -219,13 +221,13 @@ def main() -> None:
                                             "the running mean of its refinements, then of about the last "
                                             f"{STATIC_WINDOW} refinements (an option, off by default)",
                      "icp_static_mean": f"as icp, with static_window={STATIC_WINDOW}",
-                     "learned_static_aligned": "as learned, with static_pixel_aligned=True: the static hole's polish "
-                                               "renders on the camera's own pixel grid, the peg's resampled as by "
-                                               "default (an option, off)",
+                     "learned_static_aligned": "as learned, with pixel_aligned=False and static_pixel_aligned=True: "
+                                               "the static hole's polish renders on the camera's own pixel grid, the "
+                                               "peg's resampled (an option)",
                      "icp_static_aligned": "as icp, with static_pixel_aligned=True",
-                     "learned_pixel_aligned": "as learned, with pixel_aligned=True: the polish renders every model "
-                                              "(the carried peg's too, not only the static hole's) on the camera's own "
-                                              "pixel grid instead of resampled to 96 px (an option, off by default)",
+                     "learned_resampled": "as learned, with pixel_aligned=False: the polish renders every model "
+                                          "resampled to 96 px instead of on the camera's own pixel grid (the default "
+                                          "before 2026-12-25)",
                      "icp_pixel_aligned": "as icp, with pixel_aligned=True",
                      "learned_weak_slide": f"as learned, with weak_slide_ratio={WEAK_SLIDE_RATIO}: a held peg's "
                                            "poorly seen slides pulled toward the carried prediction (an option, off)"},

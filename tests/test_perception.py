@@ -788,8 +788,8 @@ def test_icp_tracking_of_a_noiseless_static_peg_and_hole_is_unbiased(monkeypatch
 def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias(tracker):
     """Rectangle seed 9's hole faces the camera with a long side: only the silhouette edges fix
     its slide along that side. Tracked from its true pose on a noiseless view, it stays put where
-    a static object's polish renders on the camera's pixel grid (static_pixel_aligned, an option).
-    Resampled to 96 px over the window's ~112 camera pixels (the default) it settled 0.33 mm off
+    the polish renders on the camera's pixel grid (the learned tracker's default; the ICP baseline's
+    and static_pixel_aligned's option). Resampled to 96 px over the window's ~112 camera pixels it settled 0.33 mm off
     after 2 s, along the hole's own y (traced 2026-12-20): the test sees the bias it guards against."""
     from tightfit.experiments.trial import track_every_frame
     from tightfit.perception import icp, learned
@@ -812,10 +812,10 @@ def test_a_hole_fixed_only_by_its_silhouette_edges_is_tracked_without_bias(track
         finally:
             wc.close()
 
-    assert hole_error_mm(static_pixel_aligned=True) < 0.02
-    assert hole_error_mm(pixel_aligned=True) < 0.02  # every object aligned
+    assert hole_error_mm(pixel_aligned=False, static_pixel_aligned=True) < 0.02
+    assert hole_error_mm(pixel_aligned=True) < 0.02  # every object aligned (the learned tracker's default)
     # Resampled: 0.33 mm off (the ICP baseline, at stride 2: 0.13).
-    assert hole_error_mm() > (0.2 if tracker == "learned" else 0.1)
+    assert hole_error_mm(pixel_aligned=False) > (0.2 if tracker == "learned" else 0.1)
 
 
 def test_a_pixel_aligned_render_at_the_true_pose_matches_the_cameras_silhouette():

@@ -29,11 +29,14 @@ DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "tra
 # The depth-only network (network.TrackNet inputs="depth"), an option beside the default.
 DEPTH_WEIGHTS = DEFAULT_WEIGHTS.parents[1] / "tracker_depth" / "tracknet.pt"
 MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the frame is "bad"
-# The ICP polish renders the model at this crop size, or pixel-aligned (options, off: every object
-# with pixel_aligned, the static ones with static_pixel_aligned) at one render pixel per camera
-# pixel. Resampled, a silhouette aliases against the camera's pixels, and a direction only the
-# silhouette fixes settled a fraction of a pixel off: rectangle seed 9's hole 0.33 mm on a noiseless
-# view; aligned, 0.000 (tests/test_perception.py). Both cost insertions (README, Insertion status).
+# The ICP polish renders each model pixel-aligned, at one render pixel per camera pixel (PIXEL_ALIGNED,
+# the default since 2026-12-25), or resampled to ICP_RENDER_PX (pixel_aligned=False). Resampled, a
+# silhouette aliases against the camera's pixels, and a direction only the silhouette fixes settled
+# a fraction of a pixel off: rectangle seed 9's hole 0.33 mm on a noiseless view; aligned, 0.000
+# (tests/test_perception.py). In the insertion loop, paired by seed: slower on the benchmark's seeds
+# 0-11, which the controller was tuned on with the resampled polish, and faster on fresh seeds 12-17,
+# with no failure against three (README, Insertion status).
+PIXEL_ALIGNED = True
 ICP_RENDER_PX = 96
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
 # choice: the network's answer is kept over ICP's only if the depth agrees with it better by this
@@ -152,7 +155,7 @@ class LearnedTracker(Tracker):
                  icp_polish: bool = True, network_rotation: bool | None = None,
                  static: tuple[str, ...] = (), rotation_weights: str | pathlib.Path | None = None,
                  smooth_gain: float | None = None, static_window: int | None = None,
-                 pixel_aligned: bool = False, weak_slide_ratio: float = 0.0,
+                 pixel_aligned: bool = PIXEL_ALIGNED, weak_slide_ratio: float = 0.0,
                  static_pixel_aligned: bool = False, weak_turn_gain: float = WEAK_TURN_GAIN) -> None:
         """The default is the hybrid: one network step for the translation, then the gated ICP
         polish. The network alone (icp_polish=False; iterations=2 re-renders and refines once
@@ -165,9 +168,9 @@ class LearnedTracker(Tracker):
         smooth_gain: None (default) smooths noise-sized moves of the round (axis-symmetric) objects
         and of those whose own turn is held (HOLD_WEAK_TURN_OUTLINE_BELOW: the pear) with
         SMOOTH_GAIN; a number in (0, 1] applies that gain to every non-static object (1: none).
-        pixel_aligned: the polish of every object renders on the camera's own pixel grid instead of
-        resampled to ICP_RENDER_PX (an option, off: it cost insertions, see the README's Insertion
-        status); static_pixel_aligned (an option, off too): that of the static objects only.
+        pixel_aligned (default PIXEL_ALIGNED): the polish of every object renders on the camera's own
+        pixel grid; False resamples it to ICP_RENDER_PX. static_pixel_aligned (an option, off): with
+        pixel_aligned=False, that of the static objects only.
         weak_slide_ratio (an option, 0: off): on a held peg that is not round, the slides the visible
         surface fixes poorly (under 10 % of the best one) are pulled toward the carried prediction, a
         prior of this weight beside ICP's measurement (icp._weak_slides_damped). At 0.02 the carried
