@@ -33,9 +33,9 @@ MIN_AGREEMENT = 0.3  # choice: below this fraction of confirmed model pixels the
 # the default since 2026-12-25), or resampled to ICP_RENDER_PX (pixel_aligned=False). Resampled, a
 # silhouette aliases against the camera's pixels, and a direction only the silhouette fixes settled
 # a fraction of a pixel off: rectangle seed 9's hole 0.33 mm on a noiseless view; aligned, 0.000
-# (tests/test_perception.py). In the insertion loop, paired by seed: slower on the benchmark's seeds
-# 0-11, which the controller was tuned on with the resampled polish, and faster on fresh seeds 12-17,
-# with no failure against three (README, Insertion status).
+# (tests/test_perception.py). In the insertion loop, paired by seed: worse on the benchmark's seeds
+# 0-11, which the controller was tuned on with the resampled polish (54/60 against 57/60), better on
+# fresh seeds 12-17 (28/28 against 25/28), level over all 88 (README, Insertion status).
 PIXEL_ALIGNED = True
 ICP_RENDER_PX = 96
 POLISH_TOL_M = 0.002  # choice: the tight tolerance the ICP gate compares depth agreement at
