@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
 APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libosmesa6 libusb-1.0-0
 
-.PHONY: setup demo demo-workcell test test-slow bench clean
+.PHONY: setup demo demo-workcell test test-slow bench results clean
 
 # constraints.txt pins every dependency to the versions the results were measured with: trial
 # outcomes are chaotic in the numerics, and a fresh install would otherwise take the newest
@@ -43,6 +43,15 @@ test-slow: setup
 
 bench: setup
 	$(PY) benchmarks/workcell.py
+
+# Every canonical result file at the current commit, one after another (about 1.5 h on 2 cores;
+# the insertion benchmark resumes where it stopped), then the README's table and docs/results.md.
+results: setup
+	$(PY) benchmarks/workcell.py
+	$(PY) benchmarks/handmodel.py
+	$(PY) benchmarks/tracker.py
+	$(PY) benchmarks/insertion.py --trackers oracle,learned
+	$(PY) benchmarks/report.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info

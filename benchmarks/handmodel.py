@@ -4,7 +4,7 @@ equilibrium model against the simulated hand, and the transfer table of g on the
     python benchmarks/handmodel.py            # throughput on a 4k-transition sample, the rest measured
     python benchmarks/handmodel.py --full-generation   # time all 200k transitions (into a temp folder)
 
-Training time and the full generation run are taken from weights/handmodel/manifest.json (the
+Training time and the full generation run are taken from src/tightfit/weights/handmodel/manifest.json (the
 run that made the committed weights); the throughput sample is measured here, on 2 workers.
 Writes benchmarks/results/handmodel.json.
 """

@@ -2,10 +2,22 @@
 tracker the same seeds of a user's outline (a hexagon) and of the large circle at 0.1 mm clearance.
 
 Run: `.venv/bin/python benchmarks/insertion.py [--trackers oracle,learned] [--seeds 12] [--first-seed 0]`.
-Trials run in 2 worker processes; every finished trial is appended to
-benchmarks/results/insertion_trials.jsonl at once, and a rerun skips what is there (resumable,
-and one crashed trial never loses the others). Writes benchmarks/results/insertion.json
-(with --first-seed other than 0: insertion_seedsA-B.json and insertion_seedsA-B_trials.jsonl).
+Trials run in 2 worker processes; every finished trial is appended at once to
+runs/insertion/trials.jsonl (git-ignored), each row with the commit and machine that ran it, and a
+rerun skips the trials that are there (resumable, and one crashed trial never loses the others).
+Rows of another commit or machine are never mixed in silently: a rerun that would take them
+refuses unless --resume-any-commit (move the file aside to start afresh). Writes the canonical
+benchmarks/results/insertion.json (with its compact per-trial rows, "trials") and insertion.png;
+with --first-seed other than 0, runs/insertion/insertion_seedsA-B.json and .png instead.
+
+    .venv/bin/python benchmarks/insertion.py --compare-with OLD.json [NEW.jsonl]
+
+compares trial rows key by key (tracker, task, seed, clearance) instead of running anything: OLD
+(an insertion.json with its "trials", a JSON list of rows or a JSONL file) against NEW, by default
+the rows of runs/insertion/trials.jsonl for the trials the other options name; exit 1 if any
+success, reason, total_s or hand_actions differs or a trial is on one side only (planning_s, the
+planner's wall time, is listed but cannot repeat to the bit).
+
 Targets (issue 5): >= 11/12 per peg, median total <= 60 s simulated, planning <= 0.5 s a trial,
 all 60 trials in <= 60 min wall on 2 cores.
 """
@@ -15,24 +27,34 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import pathlib
 import sys
 import time
+from collections import Counter
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, os.path.dirname(__file__))
 
 import numpy as np  # noqa: E402
 
-from _common import RESULTS, write_result  # noqa: E402
+from _common import RESULTS, RUNS, SENSING, provenance, write_result  # noqa: E402
 
 TASKS = ["small_circle", "large_circle", "pear", "triangle", "rectangle"]
-PAPER = {  # Table I of the paper (FACTS.md)
+PAPER = {  # Table I of the paper
     "small_circle": {"success": 10, "planning_s_mean": 4.1, "total_s_mean": 94.8, "hand_actions_mean": 48.9},
     "large_circle": {"success": 11, "planning_s_mean": 3.5, "total_s_mean": 88.8, "hand_actions_mean": 44.9},
     "pear": {"success": 9, "planning_s_mean": 4.0, "total_s_mean": 77.9, "hand_actions_mean": 35.2},
     "triangle": {"success": 8, "planning_s_mean": 3.7, "total_s_mean": 90.9, "hand_actions_mean": 27.4},
     "rectangle": {"success": 9, "planning_s_mean": 6.2, "total_s_mean": 106.4, "hand_actions_mean": 40.9},
 }
+
+TRIALS_FILE = RUNS / "insertion" / "trials.jsonl"
+# The fields of the summary's compact per-trial rows: enough to compare two runs row by row.
+ROW_FIELDS = ("tracker", "task", "seed", "clearance_m", "success", "reason", "planning_s", "total_s", "hand_actions")
+# What a refactor must repeat to the bit (simulated time and outcomes); planning_s is the planner's
+# wall time, compared and listed but not expected to repeat.
+EXACT_FIELDS = ("success", "reason", "total_s", "hand_actions")
+COMPARED_FIELDS = (*EXACT_FIELDS, "planning_s")
 
 
 def _hexagon():
@@ -58,7 +80,6 @@ def _run(job: dict) -> dict:
     # How often the controller set the peg down and started over (lost, dropped, turned, out of time).
     row["recoveries"] = sum(1 for name, _ in r.get("phases", []) if name == "recover")
     row["phases"] = [[name, round(float(t), 2)] for name, t in r.get("phases", [])]  # (phase, start s)
-    row["hand_fixes"] = r.get("hand_fixes", [])  # (s, agreement, offset mm) per look at the open hand
     return row
 
 
@@ -104,27 +125,95 @@ def summarise(rows: list[dict]) -> dict:
     return out
 
 
+def _origin(row: dict) -> tuple[str, str]:
+    """(commit, machine) a row was recorded at; rows from before they were recorded: unknown."""
+    return row.get("commit", "unknown"), row.get("machine", "unknown")
+
+
+def _origins_text(rows: list[dict]) -> str:
+    return "; ".join(f"{n} at {c} on {m}" for (c, m), n in sorted(Counter(map(_origin, rows)).items()))
+
+
+def load_rows(path: pathlib.Path) -> list[dict]:
+    """Trial rows from a JSONL file, a JSON list of rows, or a summary with a "trials" list."""
+    text = path.read_text()
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError:
+        return [json.loads(line) for line in text.splitlines() if line.strip()]
+    if isinstance(data, dict):  # a summary (insertion.json), or a one-row JSONL file
+        if "trials" in data:
+            return list(data["trials"])
+        if "tracker" in data and "task" in data:
+            return [data]
+        raise SystemExit(f"{path}: a JSON object without a \"trials\" list (not an insertion.json of this script)")
+    return list(data)
+
+
+def compare_rows(old: list[dict], new: list[dict], old_name: str = "old", new_name: str = "new",
+                 keys: set | None = None, out=print) -> bool:
+    """Print, per (tracker, task, seed, clearance), whether the two runs' rows are identical in
+    COMPARED_FIELDS, and each difference; only the keys in `keys` if given. True when every key
+    is on both sides and EXACT_FIELDS agree to the bit."""
+    a = {_key(r): r for r in old}
+    b = {_key(r): r for r in new}
+    if keys is not None:
+        a = {k: v for k, v in a.items() if k in keys}
+        b = {k: v for k, v in b.items() if k in keys}
+    same = exact = 0
+    only_a, only_b, planning_only = [], [], 0
+    for k in sorted(set(a) | set(b), key=lambda k: (k[0], k[1], k[3], k[2])):
+        label = f"{k[0]} {k[1]} seed {k[2]} clearance {k[3] / 1000:g} mm"
+        if k not in b:
+            only_a.append(k)
+            out(f"{label}: only in {old_name}")
+            continue
+        if k not in a:
+            only_b.append(k)
+            out(f"{label}: only in {new_name}")
+            continue
+        diffs = [f"{f} {a[k].get(f)!r} -> {b[k].get(f)!r}" for f in COMPARED_FIELDS if a[k].get(f) != b[k].get(f)]
+        exact_ok = all(a[k].get(f) == b[k].get(f) for f in EXACT_FIELDS)
+        same += not diffs
+        exact += exact_ok
+        planning_only += bool(diffs) and exact_ok
+        out(f"{label}: " + ("identical" if not diffs else
+                            ("identical but planning_s (wall time): " if exact_ok else "DIFFERS: ") + "; ".join(diffs)))
+    both = len(set(a) & set(b))
+    out(f"{both} trials on both sides: {same} identical, {exact} identical in {', '.join(EXACT_FIELDS)} "
+        f"({planning_only} of them differ in planning_s only), {both - exact} differ; "
+        f"{len(only_a)} only in {old_name}, {len(only_b)} only in {new_name}")
+    return exact == both and not only_a and not only_b
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trackers", default="oracle,learned",
                     help="each also runs the hexagon (a user's outline) and the large circle at 0.1 mm")
     ap.add_argument("--seeds", type=int, default=12)
     ap.add_argument("--first-seed", type=int, default=0,
-                    help="seeds first-seed ... first-seed + seeds - 1; other than 0, the trials and the summary go to "
-                         "insertion_seedsA-B_trials.jsonl / insertion_seedsA-B.json (fresh seeds, to check a change "
-                         "against seeds it was not tuned on)")
+                    help="seeds first-seed ... first-seed + seeds - 1; other than 0, the summary goes to "
+                         "runs/insertion/insertion_seedsA-B.json (fresh seeds, to check a change against seeds it "
+                         "was not tuned on), not to the canonical benchmarks/results/insertion.json")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--plot", action="store_true", help="only redraw the summary's .png from its .json")
     ap.add_argument("--summarise", action="store_true",
                     help="only summarise the trials already in the trials file (a run cut short)")
+    ap.add_argument("--resume-any-commit", action="store_true",
+                    help="take the rows in the trials file even where another commit or machine recorded them "
+                         "(the summary then lists them by origin in trial_commits / trial_machines)")
+    ap.add_argument("--compare-with", nargs="+", metavar="FILE",
+                    help="run nothing: compare OLD's rows with NEW's (default: runs/insertion/trials.jsonl, for "
+                         "the trials the other options name) key by key; exit 1 on a difference")
     args = ap.parse_args()
     trackers = args.trackers.split(",")
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    name = "insertion" if args.first_seed == 0 else f"insertion_seeds{seeds[0]}-{seeds[-1]}"
-    trials_file = RESULTS / f"{name}_trials.jsonl"
+    canonical = args.first_seed == 0
+    name = "insertion" if canonical else f"insertion_seeds{seeds[0]}-{seeds[-1]}"
+    out_dir = RESULTS if canonical else RUNS / "insertion"
     if args.plot:
-        result = json.loads((RESULTS / f"{name}.json").read_text())
-        print(f"wrote {plot_table(result, [t for t in trackers if t in result], RESULTS / f'{name}.png')}")
+        result = json.loads((out_dir / f"{name}.json").read_text())
+        print(f"wrote {plot_table(result, [t for t in trackers if t in result], out_dir / f'{name}.png')}")
         return
     # Seed by seed across the pegs, so that a run cut short still covers every peg.
     jobs = []
@@ -133,25 +222,46 @@ def main() -> None:
                  for s in seeds for task in TASKS]
         jobs += [{"tracker": t, "task": "hexagon", "seed": s, "clearance_m": 0.25e-3} for s in seeds]
         jobs += [{"tracker": t, "task": "large_circle", "seed": s, "clearance_m": 0.1e-3} for s in seeds]
-    done = {}
-    if trials_file.exists():
-        for line in trials_file.read_text().splitlines():
-            if line.strip():
-                r = json.loads(line)
-                done[_key(r)] = r
+    if args.compare_with:
+        if len(args.compare_with) > 2:
+            ap.error("--compare-with takes OLD [NEW]")
+        old = pathlib.Path(args.compare_with[0])
+        if len(args.compare_with) == 2:
+            new = pathlib.Path(args.compare_with[1])
+            ok = compare_rows(load_rows(old), load_rows(new), str(old), str(new))
+        else:
+            new_rows = load_rows(TRIALS_FILE) if TRIALS_FILE.exists() else []
+            ok = compare_rows(load_rows(old), new_rows, str(old), str(TRIALS_FILE), keys={_key(j) for j in jobs})
+        sys.exit(0 if ok else 1)
+    here = provenance()
+    origin = (here["commit"], here["machine"])
+    done = {}  # the last row of each key in the trials file
+    if TRIALS_FILE.exists():
+        for r in load_rows(TRIALS_FILE):
+            done[_key(r)] = r
+    wanted = [done[_key(j)] for j in jobs if _key(j) in done]
+    # Rows recorded elsewhere are not mixed in silently: against this checkout when trials are run,
+    # among themselves when only summarising (a run finished at one commit, summarised at a later).
+    foreign = ([r for r in wanted if _origin(r) != origin] if not args.summarise
+               else wanted if len(set(map(_origin, wanted))) > 1 else [])
+    if foreign and not args.resume_any_commit:
+        where = (f"this checkout is {origin[0]} on {origin[1]}" if not args.summarise
+                 else "--summarise takes the rows of one commit and machine")
+        raise SystemExit(f"{TRIALS_FILE} holds rows of these trials from elsewhere ({_origins_text(wanted)}); {where}. "
+                         "Move the file aside to start afresh, or pass --resume-any-commit to mix them in.")
     todo = [] if args.summarise else [j for j in jobs if _key(j) not in done]
-    print(f"{len(jobs)} trials, {len(done)} already done, {len(todo)} to run", flush=True)
-    t0 = time.perf_counter()
-    trials_file.parent.mkdir(parents=True, exist_ok=True)
+    print(f"{len(jobs)} trials, {len(wanted)} already done, {len(todo)} to run", flush=True)
+    TRIALS_FILE.parent.mkdir(parents=True, exist_ok=True)
     elapsed = {}  # wall clock per tracker, for the trials of it that this run did
     # One trial per worker process (maxtasksperchild=1): OMPL's random generator is process-wide,
     # so a long-lived worker would plan differently from `tightfit run` with the same seed.
-    with mp.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool, trials_file.open("a") as f:
+    with mp.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool, TRIALS_FILE.open("a") as f:
         k = 0
         for t in trackers:
             batch, t_start = [j for j in todo if j["tracker"] == t], time.perf_counter()
             for r in pool.imap_unordered(_run, batch):
                 k += 1
+                r = {**r, "commit": origin[0], "machine": origin[1]}
                 f.write(json.dumps(r) + "\n")
                 f.flush()
                 done[_key(r)] = r
@@ -161,11 +271,18 @@ def main() -> None:
             if batch:
                 elapsed[t] = {"trials": len(batch), "wall_s": round(time.perf_counter() - t_start, 1)}
     rows = [done[_key(j)] for j in jobs if _key(j) in done]
-    result = {"trials_per_object": args.seeds, "first_seed": args.first_seed, "paper": PAPER,
+    origins = Counter(map(_origin, rows))
+    result = {"trials_per_object": args.seeds, "first_seed": args.first_seed, "sensing": SENSING,
+              "trackers": trackers, "paper": PAPER,
               "complete": len(rows) == len(jobs), "trials_done": len(rows), "trials_planned": len(jobs),
-              "wall_s_this_run": round(time.perf_counter() - t0, 1),
+              # wall_s: this run's wall clock, over the trials it ran (trials_resumed more were in the
+              # file already, their time not in it)
+              "wall_s": round(float(sum(e["wall_s"] for e in elapsed.values())), 1),
+              "trials_run": len(todo), "trials_resumed": len(rows) - len(todo),
               "wall_s_sum_of_trials": round(sum(r["wall_s"] for r in rows), 1),
-              "workers": args.workers, "wall_clock_by_tracker_this_run": elapsed}
+              "workers": args.workers, "wall_clock_by_tracker_this_run": elapsed,
+              "trial_commits": dict(Counter(c for c, _ in map(_origin, rows))),
+              "trial_machines": dict(Counter(m for _, m in map(_origin, rows)))}
     for t in trackers:
         main_rows = [r for r in rows if r["tracker"] == t and r["task"] in TASKS and r["clearance_m"] == 0.25e-3]
         result[t] = summarise(main_rows)
@@ -181,7 +298,11 @@ def main() -> None:
                       for t in trackers}
         result[key] = {label: task, "tracker": trackers[0], "success": by_tracker[trackers[0]]["success"],
                        "trials": by_tracker[trackers[0]]["trials"], "by_tracker": by_tracker}
-    path = write_result(name, result)
+    result["trials"] = [{k: r[k] for k in ROW_FIELDS} for r in rows]
+    # The summary is stamped with its rows' commit and machine when they all share one (a run
+    # summarised later), with this checkout's otherwise (trial_commits then names the mix).
+    prov = dict(zip(("commit", "machine"), next(iter(origins)))) if len(origins) == 1 else None
+    path = write_result(name, result, out_dir, prov)
     print(f"wrote {path}")
     print(f"wrote {plot_table(result, trackers, path.with_suffix('.png'))}")
 

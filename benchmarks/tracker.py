@@ -7,11 +7,13 @@ model, not the training renderer) runs at 30 Hz of simulated time; three such se
 (--carry-seeds), its figures over all their frames together. A second kind of sequence per peg
 ("in_hand") holds it over the hole and turns it in the fingers as Algorithm 2 does, once
 suddenly; its yaw error (about the peg's own axis) is reported apart. Both trackers start from
-the same initial pose estimate and see the same frames. Writes benchmarks/results/tracker.json.
+the same initial pose estimate and see the same frames. A full run (the default options) writes the
+canonical benchmarks/results/tracker.json.
 
     .venv/bin/python benchmarks/tracker.py [--duration 20] [--pegs pear,triangle] [--trackers learned,icp]
 
-A run with any part left out writes tracker_partial.json instead (or --name NAME.json).
+A run with any part left out writes runs/tracker/tracker_partial.json instead (or --name:
+runs/tracker/NAME.json); runs/ is git-ignored, benchmarks/results/ holds the canonical file only.
 """
 from __future__ import annotations
 
@@ -26,14 +28,14 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 
 import tightfit  # noqa: E402,F401
-from _common import write_result  # noqa: E402
+from _common import RESULTS, RUNS, SENSING, write_result  # noqa: E402
 from tightfit.experiments.tracker_eval import Recording, run_sequence, sequence_metrics  # noqa: E402
 from tightfit.perception.icp import ICPTracker  # noqa: E402
-from tightfit.perception.learned import (DEFAULT_WEIGHTS, DEPTH_WEIGHTS, SMOOTH_GAIN, WEAK_TURN_GAIN,  # noqa: E402
-                                         WEAK_TURN_ROOM_RAD, LearnedTracker)
+from tightfit.perception.learned import DEFAULT_WEIGHTS, DEFAULTS, DEPTH_WEIGHTS, LearnedTracker  # noqa: E402
 from tightfit.sim.tracking_models import TRAINING_PEGS, hexagon_profile, workcell_models  # noqa: E402
 
 STATIC_WINDOW = 100  # the static_window option's columns: the hole's running mean, then of the last ~100
+CANONICAL_TRACKERS = "learned,icp"  # the columns of the canonical tracker.json; the others are options' A/B columns
 WEAK_SLIDE_RATIO = 0.02  # the weak_slide_ratio option's column (tried in the insertion trials at this value)
 SEED_BASE = 9000  # held-out seeds: object placement and camera noise never used in training
 # choice: carry sequences per object. With one, the pear's comparison hung on the ICP baseline's
@@ -76,11 +78,13 @@ def main() -> None:
                     help="the depth-only network, run beside the default as learned_depth (the default's "
                          "translation step, then its rotation, then the polish) and learned_depth_network_only, "
                          "where the file exists")
-    ap.add_argument("--trackers", default="",
-                    help="comma-separated subset of the columns (default: all), e.g. learned,icp")
+    ap.add_argument("--trackers", default=CANONICAL_TRACKERS,
+                    help=f"comma-separated columns (default: {CANONICAL_TRACKERS}, the canonical tracker.json's); "
+                         "the option columns are A/B runs (written to runs/tracker/)")
     ap.add_argument("--name", default="",
-                    help="results file name without .json (default: tracker for a full run, tracker_partial "
-                         "when any option leaves part of it out, so that a quick check never overwrites it)")
+                    help="results file name without .json, written to runs/tracker/ (default: tracker, the "
+                         "canonical benchmarks/results/tracker.json, for a full run; tracker_partial when any "
+                         "option leaves part of it out, so that a quick check never overwrites it)")
     args = ap.parse_args()
     trackers = {"learned": LearnedTracker, "learned_unsmoothed": LearnedTracker, "learned_smoothed": LearnedTracker,
                 "learned_network_only": LearnedTracker, "icp": ICPTracker,
@@ -88,7 +92,7 @@ def main() -> None:
                 "learned_static_aligned": LearnedTracker, "icp_static_aligned": ICPTracker,
                 "learned_resampled": LearnedTracker, "icp_pixel_aligned": ICPTracker,
                 "learned_weak_slide": LearnedTracker}
-    kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": SMOOTH_GAIN},
+    kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": DEFAULTS.round_smooth_gain},
               "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {},
               "learned_static_mean": {"static_window": STATIC_WINDOW}, "icp_static_mean": {"static_window": STATIC_WINDOW},
               "learned_static_aligned": {"pixel_aligned": False, "static_pixel_aligned": True},
@@ -109,11 +113,14 @@ def main() -> None:
         kwargs = {t: kwargs[t] for t in wanted}
     if args.carry_seeds < 1:
         ap.error(f"--carry-seeds must be at least 1, got {args.carry_seeds}")
-    partial = (bool(args.trackers) or args.no_unseen or args.no_in_hand or args.duration < 20.0
+    partial = (args.trackers != CANONICAL_TRACKERS or args.no_unseen or args.no_in_hand or args.duration < 20.0
                or set(args.pegs.split(",")) != set(TRAINING_PEGS) or args.carry_seeds != CARRY_SEEDS)
     name = args.name or ("tracker_partial" if partial else "tracker")
-    result = {"sequences": {}, "carry_by_seed": {}, "in_hand": {}, "init_pose": {}, "init_pose_worst": {},
-              "rate_hz": {}, "per_sequence": {}}
+    if name == "tracker" and partial:
+        ap.error("a run with part of the benchmark left out cannot be the canonical tracker.json: drop --name tracker")
+    out_dir = RESULTS if name == "tracker" else RUNS / "tracker"
+    result = {"sensing": SENSING, "sequences": {}, "carry_by_seed": {}, "in_hand": {}, "init_pose": {},
+              "init_pose_worst": {}, "rate_hz": {}, "per_sequence": {}}
     seconds = {t: 0.0 for t in trackers}
     frames = {t: 0 for t in trackers}
     t_all = time.time()
@@ -205,12 +212,12 @@ def main() -> None:
                                 "polish (kept only if the depth agrees better at 2 mm and the pose moved under "
                                 "8 mm / 6 deg since the previous frame), its model rendered on the camera's own "
                                 "pixel grid (pixel_aligned); on a round peg and the pear a noise-sized move "
-                                f"from the prediction (under 0.4 mm / 0.4 deg) is taken {SMOOTH_GAIN} of the way "
+                                f"from the prediction (under 0.4 mm / 0.4 deg) is taken {DEFAULTS.round_smooth_gain} of the way "
                                 "(smoothing); the pear's weakly seen own turn is held at the prediction but for "
-                                f"{WEAK_TURN_GAIN} of ICP's turn each frame, within "
-                                f"{np.degrees(WEAK_TURN_ROOM_RAD):.0f} deg (weak_turn_gain)",
+                                f"{DEFAULTS.weak_turn_gain} of ICP's turn each frame, within "
+                                f"{np.degrees(DEFAULTS.weak_turn_room_rad):.0f} deg (weak_turn_gain)",
                      "learned_unsmoothed": "as learned, with smooth_gain=1.0: no smoothing on any peg",
-                     "learned_smoothed": f"as learned, with smooth_gain={SMOOTH_GAIN}: every peg smoothed, not only "
+                     "learned_smoothed": f"as learned, with smooth_gain={DEFAULTS.round_smooth_gain}: every peg smoothed, not only "
                                          "the round ones",
                      "learned_network_only": f"the network alone, {args.iterations} refinement steps",
                      "learned_depth": "as learned, with a rotation step of the depth-only network (--depth-weights, "
@@ -240,7 +247,7 @@ def main() -> None:
         "depth_weights_manifest": _manifest(args.depth_weights),
     }
     result["wall_seconds"] = round(time.time() - t_all, 1)
-    path = write_result(name, result)
+    path = write_result(name, result, out_dir)
     print(f"wrote {path}")
 
 

@@ -17,7 +17,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 import numpy as np  # noqa: E402
 
-from _common import write_result  # noqa: E402
+from _common import SENSING, write_result  # noqa: E402
 from tightfit.geometry.profiles import PEG_PROFILES  # noqa: E402
 from tightfit.robot.wam import DOF  # noqa: E402
 from tightfit.sim.arm import READY_Q, LowImpedanceController, Payload, measure_arm_error, sample_arm_errors  # noqa: E402
@@ -63,7 +63,7 @@ def controller_call_us(calls: int = 2000, batches: int = 5) -> float:
 
 
 def main() -> None:
-    result: dict = {}
+    result: dict = {"sensing": SENSING}  # the render-with-noise time depends on the camera model
     print("physics ...", flush=True)
     result["physics"] = physics_rtf()
     print(result["physics"], flush=True)

@@ -82,7 +82,7 @@ def test_intrinsics_from_65_deg_hfov() -> None:
 
 def test_depth_noise_model_matches_d415_figures() -> None:
     m = DepthNoiseModel()
-    assert m.sigma_m(0.5) == pytest.approx(0.4e-3, rel=0.15)  # FACTS.md: ~0.4 mm at 0.5 m
+    assert m.sigma_m(0.5) == pytest.approx(0.4e-3, rel=0.15)  # docs/facts.md: ~0.4 mm at 0.5 m
     assert m.sigma_m(1.0) == pytest.approx(1.5e-3, rel=0.1)  # ~1.5 mm at 1 m
     # Range limits: too near or too far comes back empty (no dropouts here: these are "edges").
     depth = np.array([[0.1, 0.5, 3.5]], dtype=np.float32)

@@ -586,7 +586,7 @@ def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
     that turn is taken out of ICP's answer (about the peg's centre), the rest kept; a box's
     visible faces fix it, and nothing is taken out."""
     from tightfit.perception.icp import TurnLeak, _own_turn_view, _without_turn_about
-    from tightfit.perception.learned import HOLD_WEAK_TURN
+    from tightfit.perception.learned import DEFAULTS
 
     a, y = np.meshgrid(np.linspace(-1.2, 1.2, 30), np.linspace(0.0, 0.07, 30))
     r = 0.02  # the peg's own axis along camera y, 0.6 m away, its visible half facing the camera
@@ -594,7 +594,7 @@ def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
     normals = np.column_stack([np.sin(a).ravel(), np.zeros(a.size), -np.cos(a).ravel()])
     centre = np.array([0.0, 0.035, 0.6])
     T_peg = make_T(so3_exp([-np.pi / 2, 0.0, 0.0]), [0.0, 0.0, 0.6])  # its z along camera y
-    assert _own_turn_view(T_peg, pts, normals, centre, 0.04) < HOLD_WEAK_TURN  # weak: held
+    assert _own_turn_view(T_peg, pts, normals, centre, 0.04) < DEFAULTS.hold_weak_turn  # weak: held
     axis = T_peg[:3, 2]
     assert np.allclose(axis, [0.0, 1.0, 0.0], atol=1e-9)
     turn = make_T(so3_exp([0.0, 0.2, 0.0]), [0.0, 0.0, 0.0])  # 11 deg about the camera's y...
@@ -616,7 +616,7 @@ def test_a_held_peg_turn_the_view_hardly_fixes_stays_with_the_hand():
     box_n = np.vstack([[[-1.0, 0.0, 0.0]] * 30, [[0.0, 0.0, -1.0]] * 30])
     box_pts = np.vstack([box_pts + [0.0, dy, 0.0] for dy in (-0.03, 0.0, 0.03)])
     box_n = np.vstack([box_n] * 3)
-    assert _own_turn_view(T_peg, box_pts, box_n, centre, 0.04) >= HOLD_WEAK_TURN
+    assert _own_turn_view(T_peg, box_pts, box_n, centre, 0.04) >= DEFAULTS.hold_weak_turn
 
 
 def test_icp_starts_from_the_rival_the_depth_image_agrees_with():
@@ -649,7 +649,7 @@ def test_icp_answer_beats_the_kept_start_unless_the_start_agrees_clearly_better(
     answer (0.3-0.6 mm off on one noisy frame), so without a margin the start is kept, and with
     the learned tracker's margin ICP's answer is taken (depth agreement does not resolve that)."""
     from tightfit.perception.icp import icp_step
-    from tightfit.perception.learned import POLISH_START_MARGIN, POLISH_TOL_M
+    from tightfit.perception.learned import DEFAULTS
     from tightfit.perception.render import PriorRenderer
     from tightfit.sim.tracking_models import workcell_models
     from tightfit.sim.workcell import Workcell, WorkcellConfig
@@ -660,10 +660,10 @@ def test_icp_answer_beats_the_kept_start_unless_the_start_agrees_clearly_better(
         cam = wc.robot.camera
         start = inv(cam.T_world_cam) @ wc.ground_truth().T_world_peg()
         renderer, frame = PriorRenderer(models, crop_px=96), cam.latest_frame()
-        kw = dict(tol_m=POLISH_TOL_M, keep_start=True)
+        kw = dict(tol_m=DEFAULTS.polish_tol_m, keep_start=True)
         T, _, _ = icp_step(renderer, models[0], start, frame, cam.intrinsics, start_margin=0.0, **kw)
         assert T is start
-        T, _, _ = icp_step(renderer, models[0], start, frame, cam.intrinsics, start_margin=POLISH_START_MARGIN, **kw)
+        T, _, _ = icp_step(renderer, models[0], start, frame, cam.intrinsics, start_margin=DEFAULTS.polish_start_margin, **kw)
         assert T is not start and np.linalg.norm(T[:3, 3] - start[:3, 3]) < 0.001
     finally:
         wc.close()

@@ -93,7 +93,7 @@ class _ReachesOnlyOneYaw:
                                                         (3, [0.0, 1.0, 0.0], False)])  # no symmetry gives it
 def test_move_above_the_hole_turns_about_its_axis_by_a_symmetry_when_the_wrist_cannot_reach(symmetry, x_dir,
                                                                                            reachable):
-    from tightfit.control.insert import _plan_above_hole
+    from tightfit.control.phases.approach import plan_above_hole as _plan_above_hole
     from tightfit.robot.wam import IKError
 
     T_hole = np.eye(4)

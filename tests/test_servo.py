@@ -13,14 +13,31 @@ import pytest
 
 from tightfit.control.cartesian import CartesianArm
 from tightfit.control.hand_policy import PatternPolicy
-from tightfit.control.servo import (GraspSlipped, PegDropped, ServoContext, rotation_servo, spiral_insertion,
-                                    translation_servo)
+from tightfit.control import servo
+from tightfit.control.config import SpiralConfig
+from tightfit.control.servo import GraspSlipped, PegDropped, ServoContext, rotation_servo, translation_servo
 from tightfit.control.tracking import ObjectPose, TrackerLost
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Arm, Clock, Hand
 from tightfit.robot.wam import IKError, WamKinematics, WamParams
 from tightfit.geometry.insertion import tilt_about, yaw_error_rad
 from tightfit.perception.se3 import so3_exp
+
+
+# The spiral as these tests drive it: every mechanism beyond the plain spiral off unless a test
+# turns it on by its SpiralConfig field (the hooks by their keywords).
+BARE_SPIRAL = dict(max_hover_s=np.inf, max_yaw_turn_rad=np.radians(10.0), resume_when_straight=False,
+                   hover_when_tilted=False, max_grip_offset_rad=np.inf, hover_yaw_rad=np.inf, coarse_xy_m=np.inf,
+                   max_coarse_hover_s=np.inf, seated_sure_m=np.inf, left_hand_m=np.inf, let_go_in_m=np.inf,
+                   descend_inside_m_s=None)
+SPIRAL_HOOKS = ("yaw_error", "grip_command", "grip_point_peg", "rescan", "let_go", "lost_inside")
+
+
+def spiral_insertion(ctx, seated_tol_m, timeout_s, amplitude_rad, period_s, descend_m_s, **kwargs) -> bool:
+    hooks = {k: kwargs.pop(k) for k in SPIRAL_HOOKS if k in kwargs}
+    cfg = SpiralConfig(**{**BARE_SPIRAL, "seated_tol_m": seated_tol_m, "amplitude_rad": amplitude_rad,
+                          "period_s": period_s, "descend_m_s": descend_m_s, **kwargs})
+    return servo.spiral_insertion(ctx, cfg, timeout_s, **hooks)
 
 
 class FakeClock(Clock):
@@ -236,22 +253,6 @@ def _caught_3mm_off_the_axis() -> FakeWorld:
     return world
 
 
-def test_spiral_centres_only_as_far_as_the_peg_follows() -> None:
-    """A peg caught 3 mm off the hole's axis stays put whatever the arm does: with max_drag the
-    hand's commanded offset from it drifts by at most that much (plus one step), without it the
-    centring steps drag the hand on for the whole spiral."""
-    def run(max_drag_m):
-        world = _caught_3mm_off_the_axis()
-        ctx = _ctx(world)
-        x0 = ctx.arm.T_cmd()[:2, 3]
-        spiral_insertion(ctx, 0.001, timeout_s=6, amplitude_rad=0.0, period_s=2, descend_m_s=0.004,
-                         max_hover_s=0.0, max_drag_m=max_drag_m)
-        return float(np.linalg.norm(ctx.arm.T_cmd()[:2, 3] - x0))
-
-    assert run(0.001) <= 0.001 + 0.001 + 1e-9
-    assert run(float("inf")) > 0.01
-
-
 def test_round_peg_takes_its_yaw_from_the_hand() -> None:
     """A tracker's yaw of a round peg is arbitrary: M (on the rim along pi_1) must not follow it."""
     world = FakeWorld()
@@ -311,43 +312,6 @@ def test_spiral_goes_down_faster_only_once_the_peg_is_well_into_the_hole() -> No
     assert rim_fast == pytest.approx(rim_slow)  # 2.3 mm at 4 mm/s, both
     # the last 22 mm: 5.5 s at 4 mm/s against 2.2 s at 10 mm/s
     assert seated_fast < seated_slow - 2.5
-
-
-@pytest.mark.parametrize("fade_inside_m", [np.inf, 0.005])
-def test_spiral_fades_out_in_the_hole_where_its_roll_would_wedge_the_peg(fade_inside_m) -> None:
-    """The peg goes down freely into the hole, but more than 10 mm in it wedges while tilted past
-    0.6 deg (what 0.25 mm of clearance admits over that length): the hand's spiral, rolling it by up
-    to a degree, keeps it wedged there until the timeout (traced, learned small circle seed 0:
-    6-19 mm in for 250 s). Faded out over the first 5 mm in, the walls hold it upright and it seats."""
-    world = FakeWorld()
-    hang = world.T_world_peg
-    world.T_world_hole[:3, 3] = hang()[:3, 3] - [0, 0, 0.0253]  # bottom 0.3 mm over the rim
-    wedge_z = world.T_world_hole[2, 3] + 0.015  # bottom 10 mm below the rim
-    stuck = [None]
-    tilts = []
-
-    def wedged_while_tilted_deep_in():
-        T = hang()
-        tilt = np.arccos(np.clip(T[2, 2], -1.0, 1.0))
-        tilts.append(tilt)
-        if T[2, 3] < wedge_z and tilt > np.radians(0.6):
-            stuck[0] = T[2, 3] if stuck[0] is None else stuck[0]
-        elif tilt <= np.radians(0.6):
-            stuck[0] = None
-        if stuck[0] is not None:
-            T[2, 3] = max(T[2, 3], stuck[0])
-        return T
-
-    world.T_world_peg = wedged_while_tilted_deep_in
-    # (this fake hand rolls the peg about a quarter of the real one's per radian of tendon)
-    seated = spiral_insertion(_ctx(world), 0.001, timeout_s=30, amplitude_rad=0.04, period_s=2, descend_m_s=0.004,
-                              fade_inside_m=fade_inside_m)
-    depth = world.T_world_peg()[2, 3] - world.T_world_hole[2, 3]
-    assert max(tilts) > np.radians(0.8)  # the spiral does roll the peg (on the rim)
-    if np.isinf(fade_inside_m):
-        assert not seated and depth > 0.005
-    else:
-        assert seated and depth < 0.001
 
 
 @pytest.mark.parametrize("max_hover_s", [np.inf, 1.0])
@@ -736,7 +700,10 @@ def test_spiral_goes_on_with_the_hand_where_the_arm_cannot_reach_its_step() -> N
 
 
 def test_the_controller_rescans_a_held_turn_only_where_the_tracker_can_and_holds_still_first():
-    from tightfit.control.insert import RESCAN_STILL_S, _rescan_own_turn
+    from tightfit.control.config import AlignConfig
+    from tightfit.control.phases.align import rescan_own_turn
+
+    cfg = AlignConfig()
 
     class Scanning:
         def __init__(self, applies):
@@ -750,19 +717,20 @@ def test_the_controller_rescans_a_held_turn_only_where_the_tracker_can_and_holds
             return 0.05
 
     clock = FakeClock()
-    assert _rescan_own_turn(object(), "pear", clock) == 0.0 and clock.now() == 0.0  # a tracker without it
+    assert rescan_own_turn(object(), "pear", clock, cfg) == 0.0 and clock.now() == 0.0  # a tracker without it
     not_held = Scanning(False)
-    assert _rescan_own_turn(not_held, "pear", clock) == 0.0 and not_held.scanned_at is None and clock.now() == 0.0
+    assert rescan_own_turn(not_held, "pear", clock, cfg) == 0.0 and not_held.scanned_at is None and clock.now() == 0.0
     held = Scanning(True)
-    assert _rescan_own_turn(held, "pear", clock) == 0.05
-    assert held.scanned_at == pytest.approx(RESCAN_STILL_S)
+    assert rescan_own_turn(held, "pear", clock, cfg) == 0.05
+    assert held.scanned_at == pytest.approx(cfg.rescan_still_s)
 
 
 def test_a_held_turn_the_scan_does_not_pin_down_is_looked_at_from_other_wrist_turns_and_the_wrist_turns_back():
-    """_look_for_own_turn: after an unsure scan, the wrist turns the held peg to each view in turn
+    """look_for_own_turn: after an unsure scan, the wrist turns the held peg to each view in turn
     and scans there until one scan is sure, then turns back; a sure scan, or a tracker that cannot
     scan, costs no motion."""
-    from tightfit.control.insert import _look_for_own_turn
+    from tightfit.control.config import AlignConfig
+    from tightfit.control.phases.align import look_for_own_turn
     from tightfit.geometry.insertion import yaw_error_rad
 
     class Scanning:
@@ -783,12 +751,12 @@ def test_a_held_turn_the_scan_does_not_pin_down_is_looked_at_from_other_wrist_tu
     T0 = ctx.arm.T_cmd()
     for sure_after, views_seen in ((2, [60.0, -60.0]), (1, [60.0]), (3, [60.0, -60.0])):
         tracker = Scanning(sure_after)
-        _look_for_own_turn(ctx, tracker, "peg", (60.0, -60.0))
+        look_for_own_turn(ctx, tracker, "peg", AlignConfig(own_turn_views_deg=(60.0, -60.0)))
         assert tracker.seen_at == pytest.approx(views_seen, abs=0.5)  # scanned at each view, until sure
         assert np.allclose(ctx.arm.T_cmd(), T0, atol=1e-4)  # and turned back (to the IK's residual)
     t = world.clock.now()
     for tracker, views in ((Scanning(0), (60.0, -60.0)), (Scanning(2), ()), (object(), (60.0, -60.0))):
-        _look_for_own_turn(ctx, tracker, "peg", views)
+        look_for_own_turn(ctx, tracker, "peg", AlignConfig(own_turn_views_deg=views))
         assert getattr(tracker, "scans", 0) == 0 and world.clock.now() == t  # nothing to look for: no motion
 
 
@@ -895,7 +863,7 @@ def test_a_cartesian_move_takes_its_distance_over_its_speed() -> None:
     cart.move_by([0.0, 0.0, -0.06], settle_s=0.0, speed_m_s=0.1)
     assert world.clock.now() - t == pytest.approx(0.6)
     np.testing.assert_allclose(cart.T_cmd()[:3, 3], start, atol=1e-3)
-    assert default_config().grasp_speed_m_s > CARTESIAN_SPEED_M_S
+    assert default_config().grasp.speed_m_s > CARTESIAN_SPEED_M_S
 
 
 def _held_jammed_12mm_in(world: FakeWorld) -> dict:

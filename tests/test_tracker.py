@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 import tightfit  # noqa: F401
-from tightfit.perception.learned import DEFAULT_WEIGHTS, DEPTH_WEIGHTS
+from tightfit.perception.learned import DEFAULTS, DEFAULT_WEIGHTS, DEPTH_WEIGHTS
 
-needs_weights = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no trained weights in weights/tracker")
+needs_weights = pytest.mark.skipif(not DEFAULT_WEIGHTS.exists(), reason="no trained weights in tightfit/weights/tracker")
 needs_depth_weights = pytest.mark.skipif(not (DEFAULT_WEIGHTS.exists() and DEPTH_WEIGHTS.exists()),
-                                         reason="no trained weights in weights/tracker_depth")
+                                         reason="no trained weights in tightfit/weights/tracker_depth")
 
 
 def test_auc_limits():
@@ -153,7 +153,7 @@ def test_learned_tracker_names_missing_rotation_weights(tmp_path):
     from tightfit.sim.tracking_models import workcell_models
 
     if not DEFAULT_WEIGHTS.exists():
-        pytest.skip("no trained weights in weights/tracker")
+        pytest.skip("no trained weights in tightfit/weights/tracker")
     with pytest.raises(PerceptionError, match="rotation network"):
         LearnedTracker(None, None, list(workcell_models("pear")), rotation_weights=tmp_path / "none.pt")
 
@@ -178,12 +178,12 @@ def test_learned_tracker_catches_up_with_a_peg_turned_further_than_a_frame_step(
     """Started 12 deg off (twice what ICP's answer may move a frame), the tracker follows a held
     peg a bounded step at a time instead of refusing ICP's answer and freezing at the start (which it
     did, at 0.83 confidence and never lost, while a peg snapped in the fingers)."""
-    from tightfit.perception.learned import POLISH_MAX_STEP_RAD, LearnedTracker
+    from tightfit.perception.learned import LearnedTracker
     from tightfit.perception.se3 import make_T, pose_error, so3_exp
     from tightfit.sim.tracking_models import workcell_models
     from tightfit.sim.workcell import Workcell, WorkcellConfig
 
-    assert np.radians(12.0) > 1.5 * POLISH_MAX_STEP_RAD
+    assert np.radians(12.0) > 1.5 * DEFAULTS.polish_max_step_rad
     wc = Workcell(WorkcellConfig(peg="rectangle", seed=11))
     try:
         peg, hole = workcell_models("rectangle")
@@ -205,7 +205,7 @@ def test_learned_tracker_catches_up_with_a_peg_turned_further_than_a_frame_step(
 def test_a_turn_about_a_round_pegs_own_axis_is_not_a_jump():
     """ICP turns a round peg about its own axis freely (the camera cannot see it); counted as a
     jump, it threw away nearly every polish of a round peg on the table."""
-    from tightfit.perception.learned import POLISH_MAX_STEP_RAD, _moved_too_far
+    from tightfit.perception.learned import _moved_too_far
     from tightfit.perception.se3 import make_T, so3_exp
     from tightfit.sim.tracking_models import workcell_models
 
@@ -213,7 +213,7 @@ def test_a_turn_about_a_round_pegs_own_axis_is_not_a_jump():
     circle, rectangle = workcell_models("small_circle")[0], workcell_models("rectangle")[0]
     for m in (circle, rectangle):
         c = T0[:3, :3] @ m.centre + T0[:3, 3]
-        for column, angle in ((2, 2.0 * POLISH_MAX_STEP_RAD), (0, 1.5 * POLISH_MAX_STEP_RAD)):
+        for column, angle in ((2, 2.0 * DEFAULTS.polish_max_step_rad), (0, 1.5 * DEFAULTS.polish_max_step_rad)):
             R = so3_exp(T0[:3, column] * angle)  # about the peg's own z, then its x
             T1 = make_T(R @ T0[:3, :3], R @ (T0[:3, 3] - c) + c)
             own_axis = column == 2
@@ -221,7 +221,7 @@ def test_a_turn_about_a_round_pegs_own_axis_is_not_a_jump():
 
 
 def test_smoothing_halves_a_noise_sized_move_and_follows_a_real_one():
-    from tightfit.perception.learned import SMOOTH_WITHIN_M, _smoothed
+    from tightfit.perception.learned import _smoothed
     from tightfit.perception.se3 import delta_between, make_T, so3_exp
     from tightfit.sim.tracking_models import workcell_models
 
@@ -241,7 +241,7 @@ def test_smoothing_halves_a_noise_sized_move_and_follows_a_real_one():
     dt, dw = delta_between(T0, _smoothed(T0, own, m, 0.5), m.centre)
     assert np.allclose(dt, 0.5 * delta_between(T0, own, m.centre)[0]) and np.allclose(dw, delta_between(T0, own, m.centre)[1])
     large = T0.copy()
-    large[:3, 3] += [2 * SMOOTH_WITHIN_M, 0.0, 0.0]
+    large[:3, 3] += [2 * DEFAULTS.smooth_within_m, 0.0, 0.0]
     assert _smoothed(T0, large, m, 0.5) is large
     assert _smoothed(T0, small, m, 1.0) is small
 
@@ -286,11 +286,11 @@ def test_learned_tracker_refuses_a_smoothing_gain_outside_0_1():
 
 def test_by_default_only_near_round_moving_objects_are_smoothed():
     """Round pegs and the pear (whose own turn is held) are smoothed; prisms and static holes not."""
-    from tightfit.perception.learned import SMOOTH_GAIN, LearnedTracker
+    from tightfit.perception.learned import LearnedTracker
     from tightfit.sim.tracking_models import hexagon_profile, workcell_models
 
     cam = SimpleNamespace(T_world_cam=np.eye(4))  # the constructor reads only the camera's pose
-    for peg, gain in (("small_circle", SMOOTH_GAIN), ("pear", SMOOTH_GAIN), ("rectangle", 1.0),
+    for peg, gain in (("small_circle", DEFAULTS.round_smooth_gain), ("pear", DEFAULTS.round_smooth_gain), ("rectangle", 1.0),
                       ("triangle", 1.0), (hexagon_profile(), 1.0)):
         peg_m, hole_m = workcell_models(peg)
         tr = LearnedTracker(cam, None, [peg_m, hole_m], static=(hole_m.name,))
@@ -329,27 +329,12 @@ def test_learned_tracker_polishes_a_round_peg_standing_on_the_table():
         wc.close()
 
 
-def test_occluded_fraction_counts_only_surfaces_in_front():
-    from tightfit.perception.tracker import occluded_fraction
-
-    rendered = np.zeros((4, 4))
-    rendered[:2] = 0.5  # 8 model pixels
-    observed = np.full((4, 4), 0.5)
-    observed[0, :2] = 0.45  # two in front of the model (an occluder)
-    observed[1, 0] = 0.6  # one behind it (not an occluder), one with no depth
-    observed[1, 1] = 0.0
-    observed[3, 3] = 0.1  # in front, but outside the model
-    assert occluded_fraction(rendered, observed) == pytest.approx(2 / 8)
-    assert occluded_fraction(np.zeros((4, 4)), observed) == 0.0
-
-
 @needs_weights
 def test_a_pose_behind_the_real_peg_reads_weak_not_bad():
     """The learned tracker's weak_below sits between the depth agreement of a peg tracked where it
     is and that of a pose 10 mm further along the camera's ray and 5 mm beside it (a triangle was
     seen 20-40 mm off, behind the real one, for 100 s over its hole, traced): the bad-frame floor
     passes the wrong one, so only the weak-evidence rule can call it lost."""
-    from tightfit.perception.learned import MIN_AGREEMENT, LearnedTracker
     from tightfit.perception.render import PriorRenderer, crop_observed
     from tightfit.perception.se3 import inv, make_T
     from tightfit.perception.tracker import depth_agreement
@@ -371,64 +356,7 @@ def test_a_pose_behind_the_real_peg_reads_weak_not_bad():
             _, d, win = renderer.render(peg.name, T, K)
             agree[label] = depth_agreement(d, crop_observed(frame.rgb, frame.depth_m, win)[1])[0]
         assert agree["true"] > 0.95, agree
-        assert MIN_AGREEMENT < agree["behind"] < LearnedTracker.weak_below, agree
-    finally:
-        wc.close()
-
-
-@needs_weights
-@pytest.mark.parametrize("kind", ["learned", "icp"])
-def test_a_static_hole_is_refined_in_view_and_held_while_partly_hidden(kind):
-    """With static_hold_hidden set, a static hole started 1.5 mm off is pulled in from what the
-    camera sees, but keeps its pose while something in front hides a part of it (fitting the rest
-    walked a hole 0.2 -> 0.5 mm off as the hand came over it)."""
-    from dataclasses import replace
-
-    from tightfit.perception.icp import ICPTracker
-    from tightfit.perception.learned import LearnedTracker
-    from tightfit.perception.render import crop_window_for
-    from tightfit.sim.tracking_models import workcell_models
-    from tightfit.sim.workcell import Workcell, WorkcellConfig
-
-    class HalfHidden:
-        """The workcell camera with a plate 5 cm in front of the left half of a window."""
-
-        def __init__(self, camera, win):
-            self.camera, self.win = camera, win
-
-        def __getattr__(self, name):
-            return getattr(self.camera, name)
-
-        def latest_frame(self):
-            f = self.camera.latest_frame()
-            depth = f.depth_m.copy()
-            u0, v0, h = int(self.win.u - self.win.side_px / 2), int(self.win.v), int(self.win.side_px / 2)
-            depth[v0 - h:v0 + h, u0:int(self.win.u)] = np.clip(depth[v0 - h:v0 + h, u0:int(self.win.u)] - 0.05, 0.1, None)
-            return replace(f, depth_m=depth)
-
-    wc = Workcell(WorkcellConfig(peg="large_circle", seed=11))
-    try:
-        peg, hole = workcell_models("large_circle")
-        gt = wc.ground_truth()
-        T_start = gt.T_world_hole().copy()
-        T_start[:2, 3] += [0.0015, 0.0]
-        errors = {}
-        for hidden in (False, True):
-            camera = wc.robot.camera
-            if hidden:
-                T_cam_hole = np.linalg.inv(camera.T_world_cam) @ T_start
-                camera = HalfHidden(camera, crop_window_for(T_cam_hole, hole, camera.intrinsics))
-            tr = {"learned": LearnedTracker, "icp": ICPTracker}[kind](camera, wc.robot.clock, [peg, hole],
-                                                                    static=(hole.name,))
-            tr.static_hold_hidden = 0.05  # an option, off by default
-            tr.initialize({peg.name: gt.T_world_peg(), hole.name: T_start})
-            tr.spin(1.0)
-            p = tr.get_poses()[hole.name]
-            assert not p.lost
-            errors[hidden] = float(np.linalg.norm(p.T_world_obj[:3, 3] - gt.T_world_hole()[:3, 3]))
-            if hidden:
-                assert np.allclose(p.T_world_obj, T_start)  # held where it was: nothing was fitted
-        assert errors[False] < 0.0007, errors  # in view: pulled most of the 1.5 mm in
+        assert DEFAULTS.min_agreement < agree["behind"] < DEFAULTS.weak_below, agree
     finally:
         wc.close()
 
@@ -456,7 +384,7 @@ def test_in_hand_sequence_turns_the_held_peg():
 
 
 def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
-    from tightfit.perception.learned import HOLD_WEAK_TURN, HOLD_WEAK_TURN_OUTLINE_BELOW, LearnedTracker
+    from tightfit.perception.learned import LearnedTracker
     from tightfit.sim.tracking_models import hexagon_profile, workcell_models
 
     seen = {}
@@ -464,11 +392,11 @@ def test_only_near_round_outlines_hold_a_weakly_seen_own_turn_at_the_hand():
         peg_m, hole_m = workcell_models(peg)
         seen[peg_m.name] = peg_m.own_turn_observability
         tr = LearnedTracker(SimpleNamespace(T_world_cam=np.eye(4)), None, [peg_m, hole_m], static=(hole_m.name,))
-        held = peg_m.own_turn_observability < HOLD_WEAK_TURN_OUTLINE_BELOW
-        assert tr._hold_weak_turn == {peg_m.name: HOLD_WEAK_TURN if held else 0.0, hole_m.name: 0.0}
+        held = peg_m.own_turn_observability < DEFAULTS.hold_weak_turn_outline_below
+        assert tr._hold_weak_turn == {peg_m.name: DEFAULTS.hold_weak_turn if held else 0.0, hole_m.name: 0.0}
     # A circle's sides fix no turn, a near-round pear's little, a hexagon's and a prism's well.
-    assert seen["small_circle"] < 0.01 < seen["pear"] < HOLD_WEAK_TURN_OUTLINE_BELOW
-    assert HOLD_WEAK_TURN_OUTLINE_BELOW < seen["hexagon"] < seen["rectangle"] < seen["triangle"]
+    assert seen["small_circle"] < 0.01 < seen["pear"] < DEFAULTS.hold_weak_turn_outline_below
+    assert DEFAULTS.hold_weak_turn_outline_below < seen["hexagon"] < seen["rectangle"] < seen["triangle"]
 
 
 def test_a_scan_is_sure_of_a_sharp_dip_only():
@@ -535,7 +463,7 @@ def test_a_scan_takes_a_shallow_dip_near_the_held_turn_and_answers_between_candi
     """A sharp dip that beats the held turn by only 6 um is taken where it lies within
     SCAN_NEAR_TURN_RAD of it (traced, learned pear 2 after the lift: held 1.3 deg off, the curve's
     bottom at 1 deg); the answer is the parabola's bottom between the candidates."""
-    from tightfit.perception.learned import SCAN_GAIN_M, SCAN_STEP_RAD, _clear_dip, _vertex_offset
+    from tightfit.perception.learned import _clear_dip, _vertex_offset
 
     turns = np.radians(np.arange(-20.0, 20.5, 1.0))
     i = {int(round(d)): n for n, d in enumerate(np.degrees(turns))}
@@ -543,13 +471,13 @@ def test_a_scan_takes_a_shallow_dip_near_the_held_turn_and_answers_between_candi
     seen = 1e-6 * np.array([1509, 1385, 1266, 1140, 1016, 894, 776, 657, 553, 471, 421, 415, 446, 512, 603, 713,
                             833, 954, 1080, 1209, 1343], dtype=float)
     curve = np.concatenate([seen[0] + 120e-6 * np.arange(10, 0, -1), seen, seen[-1] + 120e-6 * np.arange(1, 11)])
-    assert curve[i[0]] - curve[i[1]] < SCAN_GAIN_M  # shallow
+    assert curve[i[0]] - curve[i[1]] < DEFAULTS.scan_gain_m  # shallow
     assert _clear_dip(turns, curve) == i[1]
     offset = _vertex_offset(curve, i[1])
     assert -0.5 < offset < 0.0  # its bottom lies between 0 and 1 deg, nearer 1
     v = 1000e-6 + 30e-6 * np.abs(np.degrees(turns) - 2.3)  # a V with its bottom at 2.3 deg
     k = _clear_dip(turns, v)
-    assert k == i[2] and np.degrees(turns[k] + _vertex_offset(v, k) * SCAN_STEP_RAD) == pytest.approx(2.3, abs=0.25)
+    assert k == i[2] and np.degrees(turns[k] + _vertex_offset(v, k) * DEFAULTS.scan_step_rad) == pytest.approx(2.3, abs=0.25)
 
 
 def _learned_tracker_turned_about_the_peg_axis(wc, peg_name: str, deg: float, **tracker_kwargs):
@@ -607,8 +535,8 @@ def test_a_pears_held_turn_leaks_toward_icps_within_its_room(leak):
     from tightfit.perception import learned
     from tightfit.sim.workcell import Workcell, WorkcellConfig
 
-    gain = learned.WEAK_TURN_GAIN if leak else 0.0
-    room = np.degrees(learned.WEAK_TURN_ROOM_RAD)
+    gain = learned.DEFAULTS.weak_turn_gain if leak else 0.0
+    room = np.degrees(learned.DEFAULTS.weak_turn_room_rad)
     wc = Workcell(WorkcellConfig(peg="pear", seed=3))
     try:
         tr, peg, _, yaw_off = _learned_tracker_turned_about_the_peg_axis(wc, "pear", 1.2, weak_turn_gain=gain)
@@ -639,7 +567,7 @@ def test_a_held_prism_that_agrees_poorly_is_rescanned_and_its_turn_found():
     """A triangle's own turn is not held (its sides fix it), but a pose turned off the real one
     still agrees with most of the depth and ICP stays there (traced: the closing fingers turned
     a triangle 17 deg in a frame, tracked 12.6 deg off through a whole spiral). Held and agreeing
-    poorly for RESCAN_AGREEMENT_FRAMES, it is rescanned and the turn is found; not held, or
+    poorly for DEFAULTS.rescan_agreement_frames, it is rescanned and the turn is found; not held, or
     agreeing well, it is not scanned."""
     from tightfit.perception import learned
     from tightfit.sim.workcell import Workcell, WorkcellConfig
@@ -652,14 +580,14 @@ def test_a_held_prism_that_agrees_poorly_is_rescanned_and_its_turn_found():
         assert wc.robot.clock.now() - t0 == pytest.approx(5 / 30, abs=2e-3)
         assert not tr.own_turn_scan_applies(peg.name)  # not held
         tr.carry(peg.name, lambda: np.eye(4))  # held by something that stays still
-        tr.spin((learned.RESCAN_AGREEMENT_FRAMES + 2) / 30)
+        tr.spin((learned.DEFAULTS.rescan_agreement_frames + 2) / 30)
         assert abs(yaw_off() - TRIANGLE_TURNED_DEG) < 0.5  # ICP keeps the wrong turn...
-        assert tr.get_poses()[peg.name].confidence < learned.RESCAN_BELOW_AGREEMENT  # ...at a poorer agreement
+        assert tr.get_poses()[peg.name].confidence < learned.DEFAULTS.rescan_below_agreement  # ...at a poorer agreement
         assert tr.own_turn_scan_applies(peg.name) and not tr.own_turn_scan_applies(hole.name)
         turned = np.degrees(tr.rescan_own_turn(peg.name))
         assert abs(turned + TRIANGLE_TURNED_DEG) < 1.0, turned
         assert abs(yaw_off()) < 1.0
-        tr.spin((learned.RESCAN_AGREEMENT_FRAMES + 2) / 30)
+        tr.spin((learned.DEFAULTS.rescan_agreement_frames + 2) / 30)
         assert not tr.own_turn_scan_applies(peg.name)  # it agrees well now
     finally:
         wc.close()

@@ -78,7 +78,7 @@ class _LosesThePegOnce(OracleTracker):
 
 
 def test_a_peg_lost_in_the_closing_fingers_is_put_down_and_detected_again() -> None:
-    from tightfit.control.insert import LET_GO_NEAR_M
+    from tightfit.control.config import GraspConfig
 
     made = []
     r = run_trial("large_circle", seed=0, tracker="oracle",
@@ -87,7 +87,7 @@ def test_a_peg_lost_in_the_closing_fingers_is_put_down_and_detected_again() -> N
     # let go of, it is looked for only near the hand, and the hand is over it
     near, p_peg = next((near, p) for near, p in made[0].asked_near if near is not None)
     point, radius = near["large_circle"]
-    assert radius == LET_GO_NEAR_M and np.hypot(*(point - p_peg)[:2]) < 0.03
+    assert radius == GraspConfig().let_go_near_m and np.hypot(*(point - p_peg)[:2]) < 0.03
     assert "align_yaw" in [name for name, _ in r.phases]  # the grasp went on after the loss
     assert not r.reason.startswith("tracker_lost")
 
@@ -235,7 +235,7 @@ def test_a_misreading_after_the_check_lift_is_a_loss_and_the_peg_goes_back_down_
 
     def factory(wc):
         tr = _ReadsTheFirstCheckLiftAside(wc)
-        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+        gt, hand, set_actuators = wc.ground_truth(), wc.hand, wc.hand.set_actuators  # the sim's side: a spy
 
         def recording(a, duration_s=0.2):
             if np.allclose(a, openhand.OPEN_COMMAND) and tr.aside and tr.at_open is None:
@@ -261,14 +261,13 @@ def test_the_grasp_after_the_last_lost_lift_is_checked_too() -> None:
     and that last grasp is lifted and checked like the others, not given up unlifted (traced,
     learned rectangle seed 7: its fourth grasp held the peg 2 deg off upright, and the trial ended
     "grasp failed")."""
-    from tightfit.control.insert import GRASP_RETRIES
     from tightfit.tasks.insertion import default_config
 
     made = []
 
     def factory(wc):
         tr = _ReadsTheFirstCheckLiftAside(wc)
-        tr.times = default_config("large_circle").regrasps + GRASP_RETRIES
+        tr.times = default_config("large_circle").grasp.regrasps + default_config("large_circle").grasp.retries
         made.append(tr)
         return tr
 
@@ -302,14 +301,14 @@ def test_fingers_that_closed_on_air_open_where_the_check_lift_left_them() -> Non
     regrasp's height correction closes the fingers over its top, on air. The check lift does not
     lift it; the fingers then open where that lift left them, not taken back down over the peg
     (opened there, a finger swept learned small circle 10 over), and the peg still stands."""
-    from tightfit.control.insert import REGRASP_LIFT_M
+    from tightfit.control.config import GraspConfig
     from tightfit.robot import openhand
 
     closes, opens = [], []
 
     def factory(wc):
         tr = _ReadsThePegHighUntilDetectedAgain(wc)
-        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+        gt, hand, set_actuators = wc.ground_truth(), wc.hand, wc.hand.set_actuators  # the sim's side: a spy
 
         def recording(a, duration_s=0.2):
             opening = np.allclose(a, openhand.OPEN_COMMAND)
@@ -327,7 +326,7 @@ def test_fingers_that_closed_on_air_open_where_the_check_lift_left_them() -> Non
     assert first[1] and not regrasp[1], closes  # held, then closed on air
     assert regrasp[0] - first[0] > 0.02  # the miss was the height correction's
     z_open, touching, tilt = opens[2]  # opens: at the start, the regrasp's release, after the miss
-    assert z_open - regrasp[0] > REGRASP_LIFT_M - 0.003, (opens, regrasp)  # at the check lift's height
+    assert z_open - regrasp[0] > GraspConfig().check_lift_m - 0.003, (opens, regrasp)  # at the check lift's height
     assert not touching and tilt < 2.0, opens[2]  # clear of the peg, which still stands
 
 
@@ -349,16 +348,14 @@ def test_a_peg_that_fell_over_when_set_down_ends_the_trial_with_a_reason() -> No
 
 
 def test_a_spiral_out_of_time_is_tried_again_from_a_fresh_grasp_while_time_is_left() -> None:
-    import dataclasses
-
     from tightfit.tasks.insertion import default_config
 
     # Half a second of spiral cannot seat a peg 25 mm above the floor: every attempt times out.
-    cfg = dataclasses.replace(default_config("large_circle"), spiral_timeout_s=0.5)
+    cfg = default_config("large_circle").with_overrides({"spiral.timeout_s": 0.5})
     r = run_trial("large_circle", seed=0, tracker="oracle", config=cfg)
     names = [name for name, _ in r.phases]
-    assert names.count("spiral") == cfg.recoveries + 1 and names.count("recover") == cfg.recoveries
-    assert names.count("grasp") == cfg.recoveries + 1
+    assert names.count("spiral") == cfg.recovery.max_recoveries + 1 and names.count("recover") == cfg.recovery.max_recoveries
+    assert names.count("grasp") == cfg.recovery.max_recoveries + 1
     assert r.reason == "spiral_timeout" and not r.success
 
 
@@ -369,12 +366,12 @@ def test_a_peg_held_leaning_is_set_down_upright_just_above_the_table() -> None:
     from tightfit.robot import openhand
     from tightfit.tasks.insertion import default_config
 
-    cfg = dataclasses.replace(default_config("rectangle"), spiral_timeout_s=0.5, beta_f_rad=np.radians(20.0),
-                              recoveries=1)
+    cfg = default_config("rectangle").with_overrides({"spiral.timeout_s": 0.5, "align.beta_f_rad": np.radians(20.0),
+                                                      "recovery.max_recoveries": 1})
     opened = []  # ground truth when the hand is told to open (for the test only): time, height, tilt
 
     def factory(wc):
-        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+        gt, hand, set_actuators = wc.ground_truth(), wc.hand, wc.hand.set_actuators  # the sim's side: a spy
 
         def recording(a, duration_s=0.2):
             if np.allclose(a, openhand.OPEN_COMMAND):
@@ -401,12 +398,12 @@ def test_a_peg_slipped_in_the_fingers_is_stood_up_on_the_table_about_its_corner(
     from tightfit.robot import openhand
     from tightfit.tasks.insertion import default_config
 
-    cfg = dataclasses.replace(default_config("rectangle"), spiral_timeout_s=0.5, beta_f_rad=np.radians(20.0),
-                              recoveries=1, set_down_regrip_below_rad=0.0)
+    cfg = default_config("rectangle").with_overrides({"spiral.timeout_s": 0.5, "align.beta_f_rad": np.radians(20.0),
+                                                      "recovery.max_recoveries": 1, "recovery.regrip_below_rad": 0.0})
     trace, opened = [], []  # ground truth every 0.05 s (for the test only): time, lowest point, tilt; open times
 
     def factory(wc):
-        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+        gt, hand, set_actuators = wc.ground_truth(), wc.hand, wc.hand.set_actuators  # the sim's side: a spy
 
         def state():
             T = gt.T_world_peg()  # frame at the centre of the peg's bottom face
@@ -441,11 +438,11 @@ def test_a_recovery_gives_the_fingers_the_grasp_command_back_before_they_let_go(
     from tightfit.robot import openhand
     from tightfit.tasks.insertion import default_config
 
-    cfg = dataclasses.replace(default_config("large_circle"), spiral_timeout_s=4.0, recoveries=1)
+    cfg = default_config("large_circle").with_overrides({"spiral.timeout_s": 4.0, "recovery.max_recoveries": 1})
     commands, at_open = [], []  # every hand command; ground truth when the recovery opens the hand
 
     def factory(wc):
-        gt, hand, set_actuators = wc.ground_truth(), wc.robot.hand, wc.robot.hand.set_actuators
+        gt, hand, set_actuators = wc.ground_truth(), wc.hand, wc.hand.set_actuators  # the sim's side: a spy
 
         def recording(a, duration_s=0.2):
             if np.allclose(a, openhand.OPEN_COMMAND) and commands and wc.clock.now() > 10.0:
@@ -552,7 +549,7 @@ def test_a_trace_must_be_a_csv_file(tmp_path) -> None:
 def test_the_spiral_gets_the_round_hover_budget_only_for_an_outline_that_fits_at_any_yaw(task, monkeypatch) -> None:
     """A round peg pushes after spiral_max_hover_round_s of hovering on the rim; an outline with
     corners hovers for spiral_max_hover_s (pushed sooner, a corner catches and turns it)."""
-    import tightfit.control.insert as insert_mod
+    import tightfit.control.phases.spiral as spiral_mod
     from tightfit.tasks.insertion import default_config
 
     budgets = []
@@ -561,9 +558,9 @@ def test_the_spiral_gets_the_round_hover_budget_only_for_an_outline_that_fits_at
         budgets.append(kwargs["max_hover_s"])
         return False
 
-    monkeypatch.setattr(insert_mod, "spiral_insertion", spiral_that_records)
-    cfg = dataclasses.replace(default_config(task), spiral_max_hover_s=17.0, spiral_max_hover_round_s=7.0,
-                              recoveries=0)
+    monkeypatch.setattr(spiral_mod, "spiral_insertion", spiral_that_records)
+    cfg = default_config(task).with_overrides({"spiral.max_hover_s": 17.0, "spiral.max_hover_round_s": 7.0,
+                                               "recovery.max_recoveries": 0})
     r = run_trial(task, seed=0, tracker="oracle", config=cfg)
     assert r.reason == "spiral_timeout", r.reason
     assert budgets == [7.0 if task == "large_circle" else 17.0]
@@ -572,25 +569,25 @@ def test_the_spiral_gets_the_round_hover_budget_only_for_an_outline_that_fits_at
 def test_the_pears_spiral_gets_its_config(monkeypatch) -> None:
     """The yaw search's and the jam wiggle's timing and the seated rule's margin come from the
     task's InsertionConfig (the pear's search is on by default_config)."""
-    import tightfit.control.insert as insert_mod
+    import tightfit.control.phases.spiral as spiral_mod
     from tightfit.tasks.insertion import default_config
 
     seen = []
 
-    def spiral_that_records(*args, **kwargs):
-        seen.append(kwargs)
+    def spiral_that_records(ctx, cfg, timeout_s, **kwargs):
+        seen.append((cfg, kwargs))
         return False
 
-    monkeypatch.setattr(insert_mod, "spiral_insertion", spiral_that_records)
-    cfg = dataclasses.replace(default_config("pear"), spiral_yaw_search_after_s=7.0, spiral_yaw_search_period_s=11.0,
-                              spiral_jam_wiggle_after_s=1.5, spiral_jam_wiggle_period_s=2.5, seated_sure_m=0.0003,
-                              recoveries=0)
+    monkeypatch.setattr(spiral_mod, "spiral_insertion", spiral_that_records)
+    cfg = default_config("pear").with_overrides({
+        "spiral.yaw_search_after_s": 7.0, "spiral.yaw_search_period_s": 11.0, "spiral.jam_wiggle_after_s": 1.5,
+        "spiral.jam_wiggle_period_s": 2.5, "spiral.seated_sure_m": 0.0003, "recovery.max_recoveries": 0})
     r = run_trial("pear", seed=0, tracker="oracle", config=cfg)
     assert r.reason == "spiral_timeout", r.reason
-    (kw,) = seen
-    assert (kw["yaw_search_after_s"], kw["yaw_search_period_s"]) == (7.0, 11.0)
-    assert (kw["jam_wiggle_after_s"], kw["jam_wiggle_period_s"]) == (1.5, 2.5)
-    assert kw["seated_sure_m"] == 0.0003
+    ((spiral_cfg, kw),) = seen
+    assert (spiral_cfg.yaw_search_after_s, spiral_cfg.yaw_search_period_s) == (7.0, 11.0)
+    assert (spiral_cfg.jam_wiggle_after_s, spiral_cfg.jam_wiggle_period_s) == (1.5, 2.5)
+    assert spiral_cfg.seated_sure_m == 0.0003
     assert kw["yaw_search_rad"] == pytest.approx(np.radians(15.0))
 
 
@@ -600,7 +597,7 @@ def test_a_spiral_out_of_time_with_the_peg_deep_in_the_hole_lets_go_and_the_peg_
     seated with the hand open, without a recovery."""
     from tightfit.tasks.insertion import default_config
 
-    cfg = dataclasses.replace(default_config("large_circle"), spiral_timeout_s=3.0)
+    cfg = default_config("large_circle").with_overrides({"spiral.timeout_s": 3.0})
     r = run_trial("large_circle", seed=1, tracker="oracle", config=cfg)
     names = [name for name, _ in r.phases]
     assert names[-3:] == ["spiral", "let_go", "done"] and "recover" not in names
@@ -653,14 +650,14 @@ def test_a_spiral_ended_by_a_peg_lost_in_the_hole_is_not_called_a_timeout(monkey
     """The spiral's lost_inside hands over a peg the tracker lost deep in the hole: it is let go
     there, and where it is not seen seated the attempt ends with the reason lost_in_hole, not
     spiral_timeout (no time ran out)."""
-    import tightfit.control.insert as insert_mod
+    import tightfit.control.phases.spiral as spiral_mod
     from tightfit.tasks.insertion import default_config
 
     def spiral_that_loses_the_peg(*args, **kwargs):
         return kwargs["lost_inside"](np.eye(4))  # last read on the hole's axis at its floor
 
-    monkeypatch.setattr(insert_mod, "spiral_insertion", spiral_that_loses_the_peg)
-    cfg = dataclasses.replace(default_config("large_circle"), recoveries=0)
+    monkeypatch.setattr(spiral_mod, "spiral_insertion", spiral_that_loses_the_peg)
+    cfg = default_config("large_circle").with_overrides({"recovery.max_recoveries": 0})
     r = run_trial("large_circle", seed=0, tracker="oracle", config=cfg)
     assert not r.success
     assert r.reason == "lost_in_hole", r.reason

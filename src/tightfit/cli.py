@@ -11,6 +11,12 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="tightfit: vision-driven, compliance-enabled precision insertion.")
 
 
+def _weights(*parts: str) -> pathlib.Path:
+    from tightfit.assets import weights_path
+
+    return weights_path(*parts)
+
+
 def _load_profile(outline: Optional[pathlib.Path], name: str):
     """A user outline file: JSON list of [x, y] points in metres (any convex outline)."""
     from tightfit.geometry.profiles import Profile
@@ -77,21 +83,35 @@ def demo(
 
 @app.command()
 def run(
-    object: str = typer.Option("large_circle", "--object", help="peg name"),
+    object: str = typer.Option("large_circle", "--object", help="peg name (small_circle, large_circle, pear, triangle, "
+                                                               "rectangle), or the name of an --outline peg"),
+    outline: Optional[pathlib.Path] = typer.Option(None, help="JSON file with your own peg's outline [[x, y], ...] in "
+                                                            "metres (any convex outline; the generic settings)"),
     seed: int = typer.Option(0),
     tracker: str = typer.Option("learned", help="learned | icp | oracle (ground truth, an upper bound) | noise5 | noise10"),
+    clearance_mm: float = typer.Option(0.25, help="total hole clearance (hole width minus peg width)"),
+    set_: list[str] = typer.Option([], "--set", help="override a controller setting, section.field=value "
+                                                      "(repeatable; e.g. --set spiral.max_hover_s=5; "
+                                                      "`tightfit settings` lists them)"),
     video: Optional[pathlib.Path] = typer.Option(None, help="write a video of the trial (.mp4 or .gif)"),
     trace: Optional[pathlib.Path] = typer.Option(
         None, help="write the trial's trace (.csv, every 0.1 s: true and tracked peg pose, phase, "
                    "hand) and its plot (.png beside it)"),
     as_json: bool = typer.Option(False, "--json"),
+    quiet: bool = typer.Option(False, "--quiet", help="no live status line (for scripts)"),
 ) -> None:
     """Run one insertion trial (Algorithm 1) and print its result."""
+    from tightfit.control.config import parse_assignments
     from tightfit.experiments.trial import run_trial
 
     try:
-        result = run_trial(object, seed, tracker=tracker, video=video, trace=trace)
-    except ValueError as err:
+        overrides = parse_assignments(set_)
+        profile = _load_profile(outline, object)
+        task = profile.name if profile is not None else object
+        with _status_line(quiet, f"{task} seed {seed}, {tracker} tracker") as progress:
+            result = run_trial(task, seed, tracker=tracker, profile=profile, clearance_m=clearance_mm * 1e-3,
+                               video=video, trace=trace, overrides=overrides, progress=progress)
+    except (ValueError, OSError) as err:  # ConfigError, ProfileError, a missing file: say what is wrong
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2)
     d = result.to_dict()
@@ -99,11 +119,74 @@ def run(
         typer.echo(json.dumps(d, indent=2))
     else:
         for k in ("task", "seed", "tracker", "success", "reason", "planning_s", "total_s", "wall_s", "hand_actions",
-                  "depth_mm", "tilt_deg"):
+                  "depth_mm", "tilt_deg", "overrides"):
             typer.echo(f"{k:>13}: {d[k]}")
     for path in (video, trace, trace and trace.with_suffix(".png")):
         if path is not None:
             typer.echo(f"wrote {path}", err=True)  # stderr: --json output stays one JSON document
+
+
+class _status_line:
+    """A live line on stderr while a trial runs: its phase, simulated and wall time (rich)."""
+
+    def __init__(self, quiet: bool, what: str):
+        self.quiet, self.what = quiet, what
+
+    def __enter__(self):
+        import time
+
+        if self.quiet:
+            return None
+        from rich.console import Console
+
+        self.t0 = time.perf_counter()
+        self.status = Console(stderr=True).status(f"{self.what}: setting up the workcell and the tracker")
+        self.status.start()
+
+        def progress(phase: str, sim_s: float) -> None:
+            wall = time.perf_counter() - self.t0
+            self.status.update(f"{self.what}: [bold]{phase}[/bold]  sim {sim_s:6.1f} s  wall {wall:6.1f} s")
+        return progress
+
+    def __exit__(self, *exc) -> None:
+        if not self.quiet:
+            self.status.stop()
+
+
+@app.command()
+def settings(
+    object: str = typer.Option("large_circle", "--object", help="whose defaults to show"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
+    """List every controller setting (section.field) with a task's default, for --set."""
+    import dataclasses
+
+    from tightfit.control.config import SECTIONS
+    from tightfit.tasks.insertion import default_config
+
+    try:
+        cfg = default_config(object)
+    except ValueError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2)
+    rows = [("timeout_s", cfg.timeout_s, "")]
+    for name in SECTIONS:
+        sub = getattr(cfg, name)
+        for f in dataclasses.fields(sub):
+            allowed = f.metadata.get("choices") or f.metadata.get("range")
+            rows.append((f"{name}.{f.name}", getattr(sub, f.name), str(allowed)))
+    if as_json:
+        typer.echo(json.dumps({k: v for k, v, _ in rows}, indent=2, default=float))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"controller settings ({object})")
+    for col in ("setting", "value", "allowed"):
+        table.add_column(col)
+    for key, value, allowed in rows:
+        table.add_row(key, f"{value:.6g}" if isinstance(value, float) else str(value), allowed)
+    Console().print(table)
 
 
 @app.command()
@@ -183,7 +266,7 @@ def tracker_train(
 
 @tracker_app.command("eval")
 def tracker_eval(
-    weights: pathlib.Path = typer.Option(pathlib.Path("weights/tracker/tracknet.pt")),
+    weights: pathlib.Path = typer.Option(_weights("tracker", "tracknet.pt")),
     data: pathlib.Path = typer.Option(pathlib.Path("data/tracker_val"), help="held-out synthetic shards"),
     iterations: int = typer.Option(2, help="refinement steps per pair (prior re-rendered each step)"),
     limit: int = typer.Option(1000, help="pairs to evaluate"),
@@ -224,12 +307,12 @@ def hand_generate(
 @hand_app.command("train")
 def hand_train(
     data: pathlib.Path = typer.Option(pathlib.Path("data/hand"), help="folder of transition chunks"),
-    out: pathlib.Path = typer.Option(pathlib.Path("weights/handmodel/g.pt"), help="weights file to write"),
+    out: pathlib.Path = typer.Option(_weights("handmodel", "g.pt"), help="weights file to write"),
     epochs: int = typer.Option(60),
     seed: int = typer.Option(0),
     evaluate: bool = typer.Option(True, help="record the transfer table on the simulated hand in the manifest"),
 ) -> None:
-    """Train g on the transition data; writes the weights and weights/handmodel/manifest.json."""
+    """Train g on the transition data; writes the weights and manifest.json beside them."""
     from tightfit.handmodel.workflow import train_and_record
 
     try:
@@ -242,7 +325,7 @@ def hand_train(
 
 @hand_app.command("eval")
 def hand_eval(
-    weights: pathlib.Path = typer.Option(pathlib.Path("weights/handmodel/g.pt"), help="weights file"),
+    weights: pathlib.Path = typer.Option(_weights("handmodel", "g.pt"), help="weights file"),
     equilibrium: bool = typer.Option(True, help="also check the equilibrium model against the simulated hand"),
     as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
 ) -> None:

@@ -17,6 +17,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from tightfit.errors import Outcome, TrialFailure
 from tightfit.robot.wam import DOF, IKError, WamKinematics
 
 ou.setLogLevel(ou.LOG_WARN)
@@ -38,8 +39,9 @@ SEARCH_CHECK_STEP_RAD = 0.005  # ... and along the sampling planner's edges (joi
 LIFT_OVER_HEIGHTS_M = (0.05, 0.10, 0.20)
 
 
-class PlanningError(RuntimeError):
+class PlanningError(TrialFailure):
     """No collision-free path was found (or start/goal are themselves in collision)."""
+    outcome = Outcome.UNREACHABLE
 
 
 @dataclass

@@ -12,8 +12,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tightfit.control.cartesian import CartesianArm
+from tightfit.control.config import SpiralConfig
 from tightfit.control.hand_policy import HandPolicy
 from tightfit.control.tracking import PoseTracker, TrackerLost, poses_or_raise
+from tightfit.errors import Outcome, TrialFailure
 from tightfit.robot import openhand
 from tightfit.robot.interfaces import Clock, Hand
 from tightfit.robot.wam import IKError, rot_z
@@ -23,13 +25,15 @@ from tightfit.robot.wam import IKError, rot_z
 BETWEEN_FINGERS_M = 0.03
 
 
-class PegDropped(RuntimeError):
+class PegDropped(TrialFailure):
     """The tracker sees the peg somewhere it can only be if the hand let it go."""
+    outcome = Outcome.DROP
 
 
-class GraspSlipped(RuntimeError):
+class GraspSlipped(TrialFailure):
     """The peg is still in the hand but has turned in it so far that it cannot go in (a corner
     caught on the rim while the hand rotated it): set it down and grasp it again."""
+    outcome = Outcome.SLIPPED
 
 
 @dataclass
@@ -40,9 +44,6 @@ class EventLog:
     arm_steps: int = 0
     planning_s: float = 0.0  # motion planning time (wall), every call to the planner
     phases: list[tuple[str, float]] = field(default_factory=list)  # (name, start time s)
-    # Each look at the open hand before a close (grasp_centre_hand): (time s, the fit's depth
-    # agreement, the palm axis' xy offset from the peg's top it read, mm).
-    hand_fixes: list[tuple[float, float, list[float]]] = field(default_factory=list)
 
     def phase(self, name: str, t: float) -> None:
         self.phases.append((name, float(t)))
@@ -199,37 +200,19 @@ def translation_servo(ctx: ServoContext, target_in_hole: NDArray[np.float64], de
     return dz
 
 
-def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, amplitude_rad: float,
-                     period_s: float, descend_m_s: float, action_s: float = 0.2,
-                     centring_gain: float = 0.2, max_centring_step_m: float = 0.001,
-                     upright_gain_per_s: float = 1.0, max_preload_m: float = 0.004,
-                     hover_xy_m: float = 0.0001, hover_tilt_rad: float = np.radians(1.5),
-                     entered_m: float = 0.0005, backout_tilt_rad: float = np.radians(4.0),
-                     max_hover_s: float = np.inf, stall_s: float = 6.0,
-                     upright_inside_above_rad: float = float("inf"),
+def spiral_insertion(ctx: ServoContext, cfg: SpiralConfig, timeout_s: float, *,
+                     max_hover_s: float | None = None, yaw_search_rad: float | None = None,
+                     jam_wiggle_rad: float | None = None,
                      yaw_error: Callable[[NDArray, NDArray], float] | None = None,
-                     yaw_gain: float = 0.5, max_yaw_step_rad: float = np.radians(0.5),
-                     max_yaw_turn_rad: float = np.radians(10.0), seated_hold_s: float = 0.5,
-                     inside_xy_m: float = 0.005, inside_tilt_rad: float = np.radians(6.0),
-                     slipped_tilt_rad: float = np.radians(15.0), slipped_s: float = 3.0,
-                     max_drag_m: float = float("inf"), yaw_search_rad: float = 0.0,
-                     yaw_search_after_s: float = 20.0, yaw_search_period_s: float = 30.0,
-                     yaw_search_in_m: float = 0.003, resume_when_straight: bool = False,
-                     hover_when_tilted: bool = False, grip_command: NDArray | None = None,
-                     max_grip_offset_rad: float = float("inf"), hover_yaw_rad: float = float("inf"),
-                     rescan: Callable[[], float] | None = None, rescan_every_s: float = 8.0,
-                     jam_wiggle_rad: float = 0.0, jam_wiggle_after_s: float = 3.0,
-                     jam_wiggle_period_s: float = 3.0, coarse_xy_m: float = float("inf"),
-                     max_coarse_hover_s: float = float("inf"), seated_sure_m: float = float("inf"),
-                     seated_still_s: float = 1.0, seated_max_extra_s: float = 3.0,
-                     grip_point_peg: NDArray | None = None, left_hand_m: float = float("inf"),
-                     left_hand_s: float = 2.0, left_hand_windows: int = 3,
-                     fade_inside_m: float = float("inf"), let_go: Callable[[], bool] | None = None,
-                     let_go_in_m: float = float("inf"), descend_inside_m_s: float | None = None,
-                     descend_inside_in_m: float = 0.003,
-                     lost_inside: Callable[[NDArray], bool] | None = None, lost_inside_xy_m: float = 0.002,
-                     lost_inside_tilt_rad: float = np.radians(3.0), lost_inside_within_s: float = 2.0) -> bool:
+                     grip_command: NDArray | None = None, grip_point_peg: NDArray | None = None,
+                     rescan: Callable[[], float] | None = None, let_go: Callable[[], bool] | None = None,
+                     lost_inside: Callable[[NDArray], bool] | None = None) -> bool:
     """Coordinated spiral: the hand traces a roll/pitch circle while the arm slowly descends.
+
+    Every setting is a field of cfg (named below without the prefix); max_hover_s, yaw_search_rad
+    and jam_wiggle_rad, if given, replace cfg's (the caller narrows them for an outline). The
+    hooks: yaw_error(T_peg, T_hole) (None: no yaw servo), grip_command, grip_point_peg, rescan,
+    let_go and lost_inside, as described below.
 
     The arm also keeps the peg's axis over the hole's centre (a proportional step on the
     tracked xy error each action), since the compliant arm drifts as contact forces change.
@@ -250,8 +233,7 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     (by 0.1 mm) for seated_still_s, or seated_max_extra_s after it first read seated. The
     evaluator's bound is the controller's seated_tol, and a tracker a tenth of a millimetre off
     ended a peg still sliding in at 24.0 of 25 mm (traced, learned pear seed 8: not seated).
-    The arm centres only as far as the peg follows the hand: the hand's commanded offset from the
-    tracked peg may drift by at most max_drag from where it started. The hand's upright servo
+    The hand's upright servo
     keeps each finger's command within max_grip_offset of grip_command (if given), so that no
     finger is wound off the peg.
     An outline that fits at one yaw only (yaw_error given) is also searched for by touch in yaw:
@@ -296,12 +278,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     while the centring steps took the hand 35 cm away from it over 80 s, until the timeout). A
     single jump in the fingers is no such drift (oracle rectangle seed 0: 20 mm in a second, then
     held there, and inserted).
-    fade_inside_m: the hand's spiral fades out linearly over the first fade_inside_m of the way
-    into the hole (tracked), and is off deeper in. Its roll of a degree or so can wedge a peg
-    deep in, more than 0.25 mm of clearance admits (traced, learned small circle seed 0: 6-19 mm
-    in for 250 s, until the timeout), but it also shakes a peg that entered tilted straight (oracle
-    triangle 11 crept in without it): in the whole benchmark 5 mm lost more than it won, so
-    default_config leaves it at inf (never fades).
     descend_inside_m_s (None: descend_m_s): the arm's descent rate once the peg reads descend_inside_in
     deep in the hole (and is not backing out); the push stays bounded by max_preload either way. A peg
     in the hole slides as fast as the arm takes it down (traced, learned triangle seed 0: the last 25 mm
@@ -322,6 +298,32 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
     the fingers closing on a peg stuck in the hole drew it back out, up to 25 mm (traced, oracle
     large circle seed 4, let go after 1 s of going no deeper: a spiral timeout, 64.9 s before).
     """
+    # The settings by name (cfg's fields; max_hover_s, yaw_search_rad and jam_wiggle_rad as the
+    # caller narrows them for the outline, e.g. a circle has no yaw to search).
+    max_hover_s = cfg.max_hover_s if max_hover_s is None else max_hover_s
+    yaw_search_rad = cfg.yaw_search_rad if yaw_search_rad is None else yaw_search_rad
+    jam_wiggle_rad = cfg.jam_wiggle_rad if jam_wiggle_rad is None else jam_wiggle_rad
+    seated_tol_m, amplitude_rad, period_s, descend_m_s = cfg.seated_tol_m, cfg.amplitude_rad, cfg.period_s, cfg.descend_m_s
+    action_s, centring_gain, max_centring_step_m = cfg.action_s, cfg.centring_gain, cfg.max_centring_step_m
+    upright_gain_per_s, max_preload_m, hover_xy_m = cfg.upright_gain_per_s, cfg.max_preload_m, cfg.hover_xy_m
+    hover_tilt_rad, entered_m, backout_tilt_rad = cfg.hover_tilt_rad, cfg.entered_m, cfg.backout_tilt_rad
+    stall_s, upright_inside_above_rad = cfg.stall_s, cfg.upright_inside_above_rad
+    yaw_gain, max_yaw_step_rad, max_yaw_turn_rad = cfg.yaw_gain, cfg.max_yaw_step_rad, cfg.max_yaw_turn_rad
+    seated_hold_s, inside_xy_m, inside_tilt_rad = cfg.seated_hold_s, cfg.inside_xy_m, cfg.inside_tilt_rad
+    slipped_tilt_rad, slipped_s = cfg.slipped_tilt_rad, cfg.slipped_s
+    yaw_search_after_s, yaw_search_period_s, yaw_search_in_m = (cfg.yaw_search_after_s, cfg.yaw_search_period_s,
+                                                               cfg.yaw_search_in_m)
+    resume_when_straight, hover_when_tilted = cfg.resume_when_straight, cfg.hover_when_tilted
+    max_grip_offset_rad, hover_yaw_rad, rescan_every_s = cfg.max_grip_offset_rad, cfg.hover_yaw_rad, cfg.rescan_every_s
+    jam_wiggle_after_s, jam_wiggle_period_s = cfg.jam_wiggle_after_s, cfg.jam_wiggle_period_s
+    coarse_xy_m, max_coarse_hover_s = cfg.coarse_xy_m, cfg.max_coarse_hover_s
+    seated_sure_m, seated_still_s, seated_max_extra_s = cfg.seated_sure_m, cfg.seated_still_s, cfg.seated_max_extra_s
+    left_hand_m, left_hand_s, left_hand_windows = cfg.left_hand_m, cfg.left_hand_s, cfg.left_hand_windows
+    let_go_in_m = cfg.let_go_in_m
+    descend_inside_m_s, descend_inside_in_m = cfg.descend_inside_m_s, cfg.descend_inside_in_m
+    lost_inside_xy_m, lost_inside_tilt_rad = cfg.lost_inside_xy_m, cfg.lost_inside_tilt_rad
+    lost_inside_within_s = cfg.lost_inside_within_s
+
     def yaw_swing(pushed_s: float) -> float:
         # The yaw search's offset from the tracked alignment after pushed_s of pushing on the rim.
         ts = max(0.0, pushed_s - yaw_search_after_s)
@@ -335,7 +337,6 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         return (np.linalg.inv(ctx.T_world_flange_seen()) @ T_peg @ grip_peg)[:3]
 
     grip_ref, grip_ref_t, drifting = grip_in_flange(T_peg0), t0, 0
-    drag_ref = ctx.arm.T_cmd()[:2, 3] - T_peg0[:2, 3]  # the hand's offset from the peg as it starts
     commanded_descent = 0.0
     depth0 = None
     entered, backing_out, hovered_s, best_depth, t_best = False, False, 0.0, np.inf, t0
@@ -494,19 +495,10 @@ def spiral_insertion(ctx: ServoContext, seated_tol_m: float, timeout_s: float, a
         n = np.linalg.norm(step_xy)
         if n > max_centring_step_m:
             step_xy *= max_centring_step_m / n
-        # Centre only as far as the peg follows the hand: where its edge has caught, steps on its
-        # unchanging error drag the hand away over it (traced: 4 cm in 9 s) and turn it out of the
-        # fingers. The hand's commanded offset from the peg may grow by at most max_drag.
         T_cmd = ctx.arm.T_cmd()
-        drag = (T_cmd[:2, 3] - T_peg[:2, 3]) - drag_ref
-        dragged = float(np.linalg.norm(drag + step_xy))
-        if dragged > max_drag_m and dragged > np.linalg.norm(drag):
-            step_xy = np.zeros(2)
         t = ctx.clock.now() - t0
         phase = 2 * np.pi * t / period_s
         amp = amplitude_rad * min(1.0, t / period_s)  # grow the spiral out from the centre
-        # In the hole the walls align the peg: the spiral fades out over the first fade_inside_m.
-        amp *= float(np.clip(1.0 - (ctx.hole_depth_m - depth) / fade_inside_m, 0.0, 1.0))
         a = np.clip(base + amp * (np.cos(phase) * px + np.sin(phase) * py), lo, hi)
         T_cmd[:3, 3] += [step_xy[0], step_xy[1], -dz]
         if yaw_error is not None:  # keep matching the hole's yaw too (outlines that are not round)

@@ -13,6 +13,7 @@ from typing import Mapping, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from tightfit.errors import Outcome, TrialFailure
 from tightfit.perception.tracker import ObjectPose
 
 
@@ -20,8 +21,9 @@ class PoseTracker(Protocol):
     def get_poses(self) -> Mapping[str, ObjectPose]: ...
 
 
-class TrackerLost(RuntimeError):
+class TrackerLost(TrialFailure):
     """The tracker reports an object lost: the trial ends with this reason."""
+    outcome = Outcome.TRACKER_LOST
 
 
 def poses_or_raise(tracker: PoseTracker, *names: str) -> list[NDArray[np.float64]]:

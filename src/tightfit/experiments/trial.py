@@ -12,22 +12,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tightfit.control.insert import InsertionAborted, PegModel, insert
-from tightfit.control.planning import PlanningError
-from tightfit.control.servo import EventLog, GraspSlipped, PegDropped
-from tightfit.control.tracking import TrackerLost
+from tightfit.control.insert import PegModel, insert
+from tightfit.control.servo import EventLog
+from tightfit.errors import ConfigError, Outcome, TrialFailure
 from tightfit.geometry.profiles import Profile
-from tightfit.robot.wam import IKError
 from tightfit.sim.objects import HOLE_DEPTH_M, PEG_HEIGHT_M
-from tightfit.sim.workcell import SimulationError, Workcell, WorkcellConfig
+from tightfit.sim.workcell import Workcell, WorkcellConfig
 from tightfit.tasks.insertion import InsertionConfig, default_config
 
 SEATED_TOL_M = 1e-3
 UPRIGHT_TOL_RAD = np.radians(2.0)
+PROGRESS_PERIOD_S = 0.5  # how often run_trial's progress callback is called (simulated s)
 
 
-class TrialTimeout(RuntimeError):
-    pass
+class TrialTimeout(TrialFailure):
+    outcome, with_message = Outcome.TIMEOUT, False
 
 
 @dataclass
@@ -36,7 +35,8 @@ class TrialResult:
     seed: int
     tracker: str
     success: bool
-    reason: str
+    outcome: Outcome
+    detail: str  # what the failure said ("" for a success)
     planning_s: float
     total_s: float  # simulated task time
     wall_s: float
@@ -44,24 +44,32 @@ class TrialResult:
     depth_mm: float  # how far the peg's bottom is below the rim at the end
     tilt_deg: float
     phases: list
-    hand_fixes: list = dataclasses.field(default_factory=list)  # looks at the open hand (grasp_centre_hand)
+    overrides: dict = dataclasses.field(default_factory=dict)  # the config overrides it ran with
+
+    @property
+    def reason(self) -> str:
+        """The outcome and its detail as one line ("tracker_lost: ...")."""
+        return f"{self.outcome.value}: {self.detail}" if self.detail else self.outcome.value
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        d["outcome"] = self.outcome.value
+        d["reason"] = self.reason
+        return d
 
 
 TRACKERS = ("learned", "icp", "oracle", "noise5", "noise10")
 
 
-class InitialPoseFailed(RuntimeError):
-    pass
+class InitialPoseFailed(TrialFailure):
+    outcome = Outcome.INIT_FAILED
 
 
 def make_tracker(kind: str, wc: Workcell):
     """A tracker on the workcell camera and clock, started from the single-shot initial pose
     estimate of the objects on the table (the oracle starts from ground truth)."""
     if kind not in TRACKERS:
-        raise ValueError(f"unknown tracker {kind!r}; choose from {', '.join(TRACKERS)}")
+        raise ConfigError(f"unknown tracker {kind!r}; choose from {', '.join(TRACKERS)}")
     from tightfit.sim.oracle_tracker import OracleTracker
 
     if kind == "oracle":
@@ -103,17 +111,23 @@ def track_every_frame(wc: Workcell, tracker) -> None:
 
 def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned", profile: Profile | None = None,
               clearance_m: float = 0.25e-3, config: InsertionConfig | None = None, video=None,
-              workcell_overrides: dict | None = None, tracker_factory=None, trace=None) -> TrialResult:
-    """Run one trial. workcell_overrides: extra WorkcellConfig fields (e.g. a fixed hole_pose);
+              workcell_overrides: dict | None = None, tracker_factory=None, trace=None,
+              overrides: dict | None = None, progress=None) -> TrialResult:
+    """Run one trial. config: the controller's settings (default: default_config(task));
+    overrides: {"section.field": value} applied on top, and recorded in the result.
+    workcell_overrides: extra WorkcellConfig fields (e.g. a fixed hole_pose);
     tracker_factory(wc) replaces the named tracker (tests use it for scripted failures).
     trace: a .csv path: write the trial's trace there, every 0.1 s of sim time, and its plot
-    beside it (experiments/trace.py; a noise wrapper's trace shows the pose under the noise)."""
+    beside it (experiments/trace.py; a noise wrapper's trace shows the pose under the noise).
+    progress(phase, sim_s): called every PROGRESS_PERIOD_S of simulated time (a status line)."""
     t_wall = time.perf_counter()
     if trace is not None:
         from tightfit.experiments.trace import check_trace_path
 
         check_trace_path(trace)  # before the trial, not after minutes of it
-    cfg = config or default_config(task)
+    if tracker_factory is None and tracker not in TRACKERS:
+        raise ConfigError(f"unknown tracker {tracker!r}; choose from {', '.join(TRACKERS)}")
+    cfg = (config or default_config(task, user_outline=profile is not None)).with_overrides(overrides)
     wc = Workcell(WorkcellConfig(peg=task, profile=profile, seed=seed, clearance_m=clearance_m,
                                  **(workcell_overrides or {})))
     gt = wc.ground_truth()
@@ -127,9 +141,10 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         trk = tracker_factory(wc) if tracker_factory else make_tracker(tracker, wc)
     except InitialPoseFailed as err:
         wc.close()
-        return TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=False, reason=f"init_failed: {err}",
-                           planning_s=0.0, total_s=0.0, wall_s=round(time.perf_counter() - t_wall, 2),
-                           hand_actions=0, depth_mm=0.0, tilt_deg=0.0, phases=[])
+        return TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=False, outcome=err.outcome,
+                           detail=str(err), planning_s=0.0, total_s=0.0,
+                           wall_s=round(time.perf_counter() - t_wall, 2), hand_actions=0, depth_mm=0.0,
+                           tilt_deg=0.0, phases=[], overrides=dict(overrides or {}))
     track_every_frame(wc, trk)
     writer = None
     if video is not None:
@@ -145,31 +160,17 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
 
         recorder = TraceRecorder(wc, trk, log)
         wc.add_observer(recorder, TRACE_PERIOD_S)
-    locator = None
-    if cfg.grasp_centre_hand:
-        from tightfit.perception.hand import HandLocator
-        from tightfit.sim.tracking_models import peg_model
-
-        locator = HandLocator(wc.robot.camera, [peg_model(wc.config.peg_profile, PEG_HEIGHT_M, textured=False)])
+    if progress is not None:
+        wc.add_observer(lambda w: progress(log.phases[-1][0] if log.phases else "start", w.clock.now()),
+                        PROGRESS_PERIOD_S)
+    detail = ""
     try:
-        out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg, log=log, hand_locator=locator)
-        reason = out.reason
-    except TrialTimeout:
-        reason = "timeout"
-    except TrackerLost as err:
-        reason = f"tracker_lost: {err}"
-    except PegDropped as err:
-        reason = f"drop: {err}"
-    except GraspSlipped as err:
-        reason = f"slipped: {err}"
-    except SimulationError:
-        reason = "sim_error"
-    except (IKError, PlanningError) as err:
-        reason = f"unreachable: {err}"
-    except InsertionAborted as err:
-        reason = f"aborted: {err}"
+        out = insert(wc.robot.arm, wc.robot.hand, wc.robot.clock, trk, peg, cfg, log=log)
+        outcome = out.outcome
+    except TrialFailure as err:
+        outcome, detail = err.outcome, (str(err) if err.with_message else "")
     except Exception as err:  # a bug must not lose a sweep: record it
-        reason = f"error: {type(err).__name__}: {err}"
+        outcome, detail = Outcome.ERROR, f"{type(err).__name__}: {err}"
         traceback.print_exc()
     planning_s = log.planning_s  # kept by the log when a failure ends the trial too
     T_hp = gt.T_hole_peg()
@@ -177,11 +178,14 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     tilt = gt.peg_tilt_rad()
     success = bool(T_hp[2, 3] <= SEATED_TOL_M and tilt <= UPRIGHT_TOL_RAD
                    and np.hypot(T_hp[0, 3], T_hp[1, 3]) < 2e-3)
-    if not success and reason in ("seated",):
-        reason = "not_seated"
+    if not success and outcome is Outcome.SEATED:
+        outcome = Outcome.NOT_SEATED
     in_hand = any(c[1].startswith("hand/") for c in gt.contacts_of(wc.peg_name))
-    if not success and not in_hand and depth_m < 0.005 and reason in ("spiral_timeout", "lost_in_hole", "not_seated", "timeout"):
-        reason = "drop"
+    if not success and not in_hand and depth_m < 0.005 and outcome in (
+            Outcome.SPIRAL_TIMEOUT, Outcome.LOST_IN_HOLE, Outcome.NOT_SEATED, Outcome.TIMEOUT):
+        outcome, detail = Outcome.DROP, ""
+    if success:
+        outcome, detail = Outcome.SUCCESS, ""
     if writer is not None:
         writer.close()
     if recorder is not None:
@@ -189,13 +193,10 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
 
         recorder()  # the final state
         write_trace(recorder.rows, trace)
-    result = TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=success,
-                         reason="success" if success else reason, planning_s=round(planning_s, 4),
-                         total_s=round(wc.clock.now(), 2), wall_s=round(time.perf_counter() - t_wall, 2),
-                         hand_actions=log.hand_actions, depth_mm=round(depth_m * 1e3, 2),
-                         tilt_deg=round(float(np.degrees(tilt)), 2), phases=log.phases,
-                         hand_fixes=log.hand_fixes)
-    if locator is not None:
-        locator.close()
+    result = TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=success, outcome=outcome,
+                         detail=detail, planning_s=round(planning_s, 4), total_s=round(wc.clock.now(), 2),
+                         wall_s=round(time.perf_counter() - t_wall, 2), hand_actions=log.hand_actions,
+                         depth_mm=round(depth_m * 1e3, 2), tilt_deg=round(float(np.degrees(tilt)), 2),
+                         phases=log.phases, overrides=dict(overrides or {}))
     wc.close()
     return result

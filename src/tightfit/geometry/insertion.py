@@ -19,10 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from tightfit.errors import TightfitError
 from tightfit.geometry.profiles import Profile
 
 
-class InsertionGeometryError(ValueError):
+class InsertionGeometryError(TightfitError, ValueError):
     """Inputs that make the insertion condition meaningless (non-positive sizes, d_h <= d_o)."""
 
 

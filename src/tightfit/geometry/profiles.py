@@ -11,13 +11,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import LinearRing, MultiPoint, Polygon
 
+from tightfit.errors import TightfitError
+
 # Outlines larger than this are almost surely given in millimetres by mistake.
 MAX_EXTENT_M = 0.3
 MIN_EXTENT_M = 0.005
 _COLLINEAR_TOL = 1e-12
 
 
-class ProfileError(ValueError):
+class ProfileError(TightfitError, ValueError):
     """A peg outline that cannot be used (non-convex, self-intersecting, wrong units...)."""
 
 

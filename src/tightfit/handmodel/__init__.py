@@ -2,7 +2,7 @@
 equilibrium model of the underactuated hand, transition data, and the learned model g.
 
     from tightfit.handmodel import HandPolicy
-    g = HandPolicy.load()                 # committed weights (weights/handmodel/g.pt)
+    g = HandPolicy.load()                 # committed weights (tightfit/weights/handmodel/g.pt)
     a_dot = g([0.1, 0.0])                 # rad/s about the object frame's x, y -> actuator rad/s
     hand.actuate(a_dot, 0.05)
 

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares, minimize
 
+from tightfit.errors import TightfitError
 from tightfit.handmodel.geometry import (ContactTriangleError, centre_triangle, check_triangle, contact_points,
                                          contact_triangle, object_frame)
 from tightfit.robot import openhand as oh
@@ -47,7 +48,7 @@ class UnreachableTriangleError(ContactTriangleError):
     """The fingertips cannot be placed on this contact triangle within the joint limits."""
 
 
-class EquilibriumError(RuntimeError):
+class EquilibriumError(TightfitError, RuntimeError):
     """The energy minimisation did not converge to a point on the contact triangle."""
 
 

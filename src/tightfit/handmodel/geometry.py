@@ -22,10 +22,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from tightfit.errors import TightfitError
 from tightfit.robot import openhand as oh
 
 
-class ContactTriangleError(ValueError):
+class ContactTriangleError(TightfitError, ValueError):
     """A contact triangle that is not a triangle, or that the hand cannot reach."""
 
 

@@ -17,15 +17,18 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from tightfit.assets import weights_path
+from tightfit.errors import TightfitError
+
 FORMAT = "tightfit.handmodel.g/1"
-DEFAULT_WEIGHTS = pathlib.Path(__file__).resolve().parents[3] / "weights" / "handmodel" / "g.pt"
+DEFAULT_WEIGHTS = weights_path("handmodel", "g.pt")
 
 
-class WeightsMismatchError(ValueError):
+class WeightsMismatchError(TightfitError, ValueError):
     """A weights file that is not a g network of the expected format and shape."""
 
 
-class InvalidVelocityError(ValueError):
+class InvalidVelocityError(TightfitError, ValueError):
     """A desired velocity that is not two finite numbers (rad/s)."""
 
 

@@ -15,7 +15,7 @@ from tightfit.perception.models import ObjectModel
 from tightfit.perception.pointcloud import backproject, open3d, to_o3d, transform
 from tightfit.perception.render import CropWindow, PriorRenderer, crop_observed, crop_window_for
 from tightfit.perception.se3 import inv, make_T, so3_exp, so3_log
-from tightfit.perception.tracker import Tracker, depth_agreement, occluded_fraction
+from tightfit.perception.tracker import Tracker, depth_agreement
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
 ICP_MAX_CORRESPONDENCE_M = 0.01
@@ -48,12 +48,6 @@ class ICPTracker(Tracker):
             T_new, fitness, agree = icp_step(renderer, self.models[name], T_prev, frame, K, self.stride,
                                              others=others, remap_degenerate=self.is_carried(name))
             ok = bool(fitness >= MIN_FITNESS and agree >= MIN_AGREEMENT)
-            if ok and name in self.static and self.static_hold_hidden is not None:
-                view = _render_in_view(renderer, self.models[name], T_prev, K)
-                if view is not None:
-                    win, d_model = view
-                    _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
-                    ok = occluded_fraction(d_model, d_obs) <= self.static_hold_hidden
             out[name] = (T_new, agree, ok)
         return out
 

@@ -12,11 +12,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from tightfit.errors import TightfitError
+
 MAX_MODEL_EXTENT_M = 0.5  # choice: larger than any object this workcell tracks -> mm by mistake
 MIN_MODEL_EXTENT_M = 0.005
 
 
-class PerceptionError(ValueError):
+class PerceptionError(TightfitError, ValueError):
     """Bad input to the perception code (what was wrong and what was expected)."""
 
 

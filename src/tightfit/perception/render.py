@@ -20,7 +20,7 @@ from tightfit.perception.models import ObjectModel, PerceptionError  # noqa: E40
 from tightfit.robot.interfaces import CameraIntrinsics  # noqa: E402
 from tightfit.rendering import metric_depth  # noqa: E402
 
-CROP_PX = 64  # network input resolution (DESIGN.md prototype: 64x64 was enough on CPU)
+CROP_PX = 64  # network input resolution (a throwaway prototype found 64x64 crops enough on a CPU)
 CROP_MARGIN = 1.25  # choice: crop side = margin x projected bounding-sphere diameter
 ZNEAR_M = 0.05
 ZFAR_M = 5.0

@@ -237,16 +237,8 @@ class Tracker(ABC):
     # hole seen along its long side wanders +-0.6 mm along it from one refinement to the next, and
     # averaging the last ~7 left it 0.195 mm off on the mean, the window 0.060 (tracker benchmark
     # sequence). Off by default: in the insertion benchmark it cost trials (52/60 against 58/60;
-    # README, Insertion status).
+    # docs/experiments/2026-12-20-static-window.md).
     static_every = 5  # choice: refine static objects at 6 Hz
-    # Off (None) by default: a static object with more than this fraction of its pixels behind an
-    # occluder keeps its pose. At 0.05 it holds a hole's own pose better (tracker benchmark, holes
-    # 0.29-0.39 -> 0.26-0.39 mm), but the insertions got slower (insertion benchmark at 7cfb620:
-    # 44/60 against 43, large circle median 64.7 s against 50.5, 66.4 min of wall time; README).
-    # Rectangle seed 9's hole, fixed along its long side only by silhouette edges, read 0.03 mm
-    # off until the peg came over it, then 0.8-1.8 mm in the spiral (traced 2026-12-20, learned,
-    # pixel-aligned polish): the hand hides those edges. Tried on again then (README): not kept.
-    static_hold_hidden: float | None = None
     lost_after_frames = 3  # choice: 0.1 s of consecutive bad evidence
     # Off (None) in the base: a carried object (see carry) whose confidence stays under
     # weak_below for weak_lost_after_frames frames in a row is lost (LearnedTracker sets it).
@@ -279,11 +271,6 @@ def _blend(T_old: NDArray, T_new: NDArray, gain: float) -> NDArray[np.float64]:
 def _occluded(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float) -> NDArray[np.bool_]:
     """Model pixels with an observed surface more than tol_m in front of them (an occluder)."""
     return (rendered_depth > 0) & (observed_depth > 0) & (observed_depth - rendered_depth < -tol_m)
-
-
-def occluded_fraction(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> float:
-    """The fraction of a rendered model crop's pixels behind an observed surface (an occluder)."""
-    return float(_occluded(rendered_depth, observed_depth, tol_m).sum()) / max(1, int((rendered_depth > 0).sum()))
 
 
 def depth_agreement(rendered_depth: NDArray, observed_depth: NDArray, tol_m: float = 0.006) -> tuple[float, float]:

@@ -120,3 +120,35 @@ class Hand(ABC):
         lo, hi = self.actuator_range
         target = np.clip(self.commanded() + np.asarray(a_dot, dtype=float) * duration_s, lo, hi)
         self.set_actuators(target, duration_s)
+
+
+def sealed(impl: object, interface: type):
+    """A view of impl with the public members of interface and nothing else: what a controller
+    is handed, so that no path leads from it to a simulator's state (a simulated hand's MuJoCo
+    model and data, the arm's true pose). A guard against use by mistake, not a sandbox."""
+    members = {}
+    for name in dir(interface):
+        if name.startswith("_"):
+            continue
+        if isinstance(getattr(interface, name), property):
+            members[name] = property(_getter(impl, name), doc=getattr(interface, name).__doc__)
+        elif callable(getattr(interface, name)):
+            members[name] = staticmethod(_forwarder(impl, name))
+    members["__repr__"] = lambda self: f"<sealed {interface.__name__}>"
+    members["__setattr__"] = _refuse_setattr
+    return type(f"Sealed{interface.__name__}", (interface,), members)()
+
+
+def _getter(impl: object, name: str):
+    return lambda _self: getattr(impl, name)
+
+
+def _forwarder(impl: object, name: str):
+    def call(*args, **kwargs):
+        return getattr(impl, name)(*args, **kwargs)  # looked up each call: a test's spy on impl is seen
+    call.__doc__ = getattr(impl, name).__doc__
+    return call
+
+
+def _refuse_setattr(self, name: str, value) -> None:
+    raise AttributeError(f"{self!r} takes no new attributes ({name!r})")

@@ -5,7 +5,7 @@ is built from them, and the energy-based equilibrium model (`tightfit.handmodel`
 controller reason with them. No MuJoCo here.
 
 The Model O's link lengths, pulley radii and spring constants are not published; every number
-below is our choice (FACTS.md), sized like the real hand and tuned in simulation so that the
+below is our choice (docs/facts.md), sized like the real hand and tuned in simulation so that the
 hand holds the paper's five pegs at the fingertips (no measurable creep) and rolls them about
 palm x and y by more than 20 deg each way before a fingertip lets go (the real Model O's
 in-hand workspace is about 20 deg: the simulated hand is somewhat more dexterous).

@@ -16,9 +16,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
+from tightfit.errors import Outcome, TrialFailure
+
 DOF = 7
 
-# Published values (WAM User's Manual), see FACTS.md "Hardware facts".
+# Published values (WAM User's Manual), see docs/facts.md "Hardware facts".
 _NOMINAL_A_M = (0.0, 0.0, 0.045, -0.045, 0.0, 0.0, 0.0)
 _NOMINAL_ALPHA_RAD = (-np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, 0.0)
 _NOMINAL_D_M = (0.0, 0.0, 0.55, 0.0, 0.30, 0.0, 0.06)
@@ -159,8 +161,9 @@ def _right_jacobian_inv(phi: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.eye(3) + 0.5 * P + (1.0 / th**2 - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))) * (P @ P)
 
 
-class IKError(RuntimeError):
+class IKError(TrialFailure):
     """The IK target could not be reached within tolerance (out of reach or beyond joint limits)."""
+    outcome = Outcome.UNREACHABLE
 
     def __init__(self, message: str, residual_mm: float, residual_mrad: float = 0.0):
         super().__init__(f"{message} (residual {residual_mm:.2f} mm, {residual_mrad:.2f} mrad)")

@@ -40,7 +40,7 @@ StepFn = Callable[[int], None]
 DEFAULT_PREFIX = "arm/"
 
 # ---------------------------------------------------------------------------------------------
-# Mechanical model (choices; the WAM's drive parameters are not in FACTS.md)
+# Mechanical model (choices; the WAM's drive parameters are not in docs/facts.md)
 # ---------------------------------------------------------------------------------------------
 # Capsule radii of the links (m), shoulder to wrist; roughly the WAM's housings and tubes.
 LINK_RADII_M = (0.07, 0.06, 0.05, 0.05, 0.045, 0.045, 0.035)

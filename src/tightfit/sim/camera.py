@@ -1,7 +1,7 @@
 """Simulated static RGB-D camera (RealSense-D415-like): MuJoCo rendering plus a sensor noise model.
 
-The controller sees the world only through camera frames (DESIGN.md), so this module is where
-the simulated workcell decides how good those frames are. Geometry follows the D415 (FACTS.md):
+The controller sees the world only through camera frames (docs/architecture.md), so this module is where
+the simulated workcell decides how good those frames are. Geometry follows the D415 (docs/facts.md):
 65 deg horizontal FOV, 55 mm stereo baseline, subpixel disparity error ~0.08 px, giving a depth
 RMS error sigma(Z) = Z^2 * s / (f_native * B). Frames come at 30 Hz of *simulated* time.
 
@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from tightfit.robot.interfaces import Camera, CameraIntrinsics, RGBDFrame
 from tightfit.rendering import metric_depth
 
-# --- D415-like sensor constants (FACTS.md where facts, "choice" where ours) -------------------
+# --- D415-like sensor constants (docs/facts.md where facts, "choice" where ours) -------------------
 IMAGE_WIDTH_PX = 640
 IMAGE_HEIGHT_PX = 480
 HFOV_DEG = 65.0  # D415 depth horizontal field of view
@@ -261,7 +261,7 @@ class _RgbdRenderer:
         self._model = model
         self.width, self.height = width, height
         flags = self._renderer.scene.flags
-        # Shadows and reflections cost ~4x in software GL (DESIGN.md); skybox and haze are
+        # Shadows and reflections cost ~4x in software GL (docs/workcell.md); skybox and haze are
         # backdrop effects a depth camera must not see.
         for flag in (
             mujoco.mjtRndFlag.mjRND_SHADOW,

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from tightfit.errors import TightfitError
 from tightfit.geometry.profiles import Profile
 from tightfit.sim.physics import stiffen_geom
 
@@ -60,7 +61,7 @@ PEG_COLOURS = {
 HOLE_RGBA = (0.55, 0.55, 0.58, 1.0)
 
 
-class GeometryError(ValueError):
+class GeometryError(TightfitError, ValueError):
     """Bad peg or hole parameters (clearance <= 0, non-positive depth...)."""
 
 

@@ -1,7 +1,7 @@
 """The oracle tracker: ground-truth poses from the simulator, an upper-bound baseline only.
 
 Named as such and never a default: it reads the workcell's ground truth, which the controller
-must not see (DESIGN.md). It has the Tracker interface so that it can replace the learned
+must not see (docs/architecture.md). It has the Tracker interface so that it can replace the learned
 tracker in ablations.
 """
 from __future__ import annotations

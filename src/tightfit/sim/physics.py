@@ -1,6 +1,6 @@
 """Physics options shared by every simulated scene (workcell and standalone test scenes).
 
-The values were checked on this machine (see DESIGN.md): elliptic cones with a high impratio
+The values were checked on this kind of machine (docs/workcell.md, "Stiff contacts"): elliptic cones with a high impratio
 and stiff contacts keep wall penetration of a 0.25 mm clearance hole at hundredths of a
 millimetre; noslip iterations stop a held peg from creeping in the grasp.
 """

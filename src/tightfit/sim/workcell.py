@@ -13,8 +13,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from tightfit.errors import Outcome, TrialFailure
 from tightfit.geometry.profiles import Profile, get_profile
-from tightfit.robot.interfaces import Arm, Camera, Clock, Hand
+from tightfit.robot.interfaces import Arm, Camera, Clock, Hand, sealed
 from tightfit.robot.wam import WamKinematics
 from tightfit.sim import arm as sim_arm
 from tightfit.sim import camera as sim_camera
@@ -158,7 +159,9 @@ class Workcell:
         self.clock = SimClock(self)
         self.camera = sim_camera.SimCamera(self.model, self.data, "workcell_cam", clock_fn=self.clock.now,
                                            seed=self.config.seed, noise=self.config.camera_noise)
-        self.robot = RobotInterfaces(arm=self.arm, hand=self.hand, camera=self.camera, clock=self.clock)
+        # The controller's view: the interfaces' members only (self.arm etc. stay for the evaluator).
+        self.robot = RobotInterfaces(arm=sealed(self.arm, Arm), hand=sealed(self.hand, Hand),
+                                     camera=sealed(self.camera, Camera), clock=sealed(self.clock, Clock))
 
     def _go_home(self) -> None:
         """Start at rest with the arm at the home pose and the hand open."""
@@ -208,8 +211,9 @@ class Workcell:
             self._view_renderer.close()
 
 
-class SimulationError(RuntimeError):
+class SimulationError(TrialFailure):
     """The physics diverged; a trial that hits this fails with reason 'sim_error'."""
+    outcome, with_message = Outcome.SIM_ERROR, False
 
 
 def _hole_floor_height_m() -> float:
