@@ -9,7 +9,6 @@ from __future__ import annotations
 import datetime
 import json
 import pathlib
-import subprocess
 
 from tightfit.provenance import machine
 
@@ -23,13 +22,12 @@ SENSING = "ideal"
 
 
 def provenance() -> dict:
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=RESULTS.parent, check=True).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                                    text=True, cwd=RESULTS.parent).stdout.strip())
-    except (OSError, subprocess.CalledProcessError):
-        commit, dirty = "unknown", False
+    """The commit measured (with "-dirty" where tracked files other than the results differ from
+    it: a benchmark's own results, written by the one before it, do not change what is measured),
+    the date and the machine."""
+    from tightfit.provenance import git_commit
+
+    commit, dirty = git_commit(RESULTS.parent, ignore=("benchmarks/results/",))
     return {"commit": commit + ("-dirty" if dirty else ""),
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             "machine": machine()}

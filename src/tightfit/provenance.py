@@ -27,3 +27,34 @@ def machine() -> str:
     simd = next((name for name, flag in (("avx512", "avx512f"), ("avx2", "avx2"), ("avx", "avx"))
                  if flag in flags), "")
     return " ".join(p for p in (platform.machine(), model or platform.processor(), simd) if p)
+
+
+def git_commit(cwd: str | pathlib.Path | None = None, ignore: tuple[str, ...] = ()) -> tuple[str, bool]:
+    """(short hash, dirty) of the checkout the package runs from ("unknown", False outside git).
+    Dirty counts tracked files only (runs/ and other ignored or new files do not change a trial),
+    and none under the ignore prefixes (paths from the repository's root)."""
+    import subprocess
+
+    where = pathlib.Path(cwd) if cwd is not None else pathlib.Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=where, check=True).stdout.strip()
+        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                                 text=True, cwd=where, check=True).stdout.splitlines()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown", False
+    paths = [line[3:].split(" -> ")[-1] for line in changed if line.strip()]
+    return commit, any(not p.startswith(ignore) for p in paths) if ignore else bool(paths)
+
+
+def versions() -> dict[str, str]:
+    """The versions of the libraries whose numerics decide a trial."""
+    from importlib import metadata
+
+    out = {}
+    for name in ("tightfit", "numpy", "scipy", "mujoco", "torch", "open3d", "ompl"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out

@@ -136,8 +136,8 @@ class LearnedTracker(Tracker):
         self.last_own_turn_scan: tuple[NDArray, NDArray] | None = None  # (turns rad, residuals m)
         # Whether the last rescan_own_turn pinned the turn down: a clear dip taken, or a sharp one
         # within a step of the held turn (which then stands). A broad or jagged curve is not: the
-        # view there hardly fixes the turn (the controller then looks from other wrist turns: insert's
-        # _look_for_own_turn).
+        # view there hardly fixes the turn (the controller then looks from other wrist turns:
+        # control.phases.align.look_for_own_turn).
         self.last_own_turn_sure = False
         self.iterations = iterations
         self.icp_polish = icp_polish
