@@ -2,11 +2,11 @@
 tracker the same seeds of a user's outline (a hexagon) and of the large circle at 0.1 mm clearance.
 
 Run: `.venv/bin/python benchmarks/insertion.py [--trackers oracle,learned] [--seeds 12] [--first-seed 0]`.
-Trials run in 2 worker processes; every finished trial is appended at once to
-runs/insertion/trials.jsonl (git-ignored), each row with the commit and machine that ran it, and a
-rerun skips the trials that are there (resumable, and one crashed trial never loses the others).
-Rows of another commit or machine are never mixed in silently: a rerun that would take them
-refuses unless --resume-any-commit (move the file aside to start afresh). Writes the canonical
+The trials run through the sweep harness (tightfit.experiments.sweep; `tightfit sweep
+sweeps/table1.toml` is the same grid): two sweeps, `insertion` (the five pegs and the hexagon) and
+`insertion_0_1mm` (the large circle at 0.1 mm), stored under runs/ (git-ignored), one row per
+trial as it ends, each with its commit, machine and settings hash. A rerun resumes; rows of another
+commit, machine or settings are refused unless --force. Writes the canonical
 benchmarks/results/insertion.json (with its compact per-trial rows, "trials") and insertion.png;
 with --first-seed other than 0, runs/insertion/insertion_seedsA-B.json and .png instead.
 
@@ -14,9 +14,9 @@ with --first-seed other than 0, runs/insertion/insertion_seedsA-B.json and .png 
 
 compares trial rows key by key (tracker, task, seed, clearance) instead of running anything: OLD
 (an insertion.json with its "trials", a JSON list of rows or a JSONL file) against NEW, by default
-the rows of runs/insertion/trials.jsonl for the trials the other options name; exit 1 if any
-success, reason, total_s or hand_actions differs or a trial is on one side only (planning_s, the
-planner's wall time, is listed but cannot repeat to the bit).
+the rows of the runs/ stores for the trials the other options name; exit 1 if any success, reason,
+total_s or hand_actions differs or a trial is on one side only (planning_s, the planner's wall
+time, is listed but cannot repeat to the bit).
 
 Targets (issue 5): >= 11/12 per peg, median total <= 60 s simulated, planning <= 0.5 s a trial,
 all 60 trials in <= 60 min wall on 2 cores.
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
 import pathlib
 import sys
@@ -37,7 +36,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 import numpy as np  # noqa: E402
 
-from _common import RESULTS, RUNS, SENSING, provenance, write_result  # noqa: E402
+from _common import RESULTS, RUNS, SENSING, write_result  # noqa: E402
 
 TASKS = ["small_circle", "large_circle", "pear", "triangle", "rectangle"]
 PAPER = {  # Table I of the paper
@@ -48,7 +47,6 @@ PAPER = {  # Table I of the paper
     "rectangle": {"success": 9, "planning_s_mean": 6.2, "total_s_mean": 106.4, "hand_actions_mean": 40.9},
 }
 
-TRIALS_FILE = RUNS / "insertion" / "trials.jsonl"
 # The fields of the summary's compact per-trial rows: enough to compare two runs row by row.
 ROW_FIELDS = ("tracker", "task", "seed", "clearance_m", "success", "reason", "planning_s", "total_s", "hand_actions")
 # What a refactor must repeat to the bit (simulated time and outcomes); planning_s is the planner's
@@ -62,25 +60,6 @@ def _hexagon():
 
     t = np.linspace(0, 2 * np.pi, 6, endpoint=False)
     return Profile.from_outline("hexagon", np.stack([0.022 * np.cos(t), 0.022 * np.sin(t)], axis=1))
-
-
-def _run(job: dict) -> dict:
-    import tightfit  # noqa: F401  (sets MUJOCO_GL in the worker)
-    from tightfit.experiments.trial import run_trial
-
-    profile = _hexagon() if job["task"] == "hexagon" else None
-    try:
-        r = run_trial(job["task"], job["seed"], tracker=job["tracker"], profile=profile,
-                      clearance_m=job["clearance_m"]).to_dict()
-    except Exception as err:  # never lose the sweep to one trial
-        r = {"task": job["task"], "seed": job["seed"], "tracker": job["tracker"], "success": False,
-             "reason": f"crash: {type(err).__name__}: {err}", "planning_s": 0.0, "total_s": 0.0, "wall_s": 0.0,
-             "hand_actions": 0}
-    row = {**job, **{k: r[k] for k in ("success", "reason", "planning_s", "total_s", "wall_s", "hand_actions")}}
-    # How often the controller set the peg down and started over (lost, dropped, turned, out of time).
-    row["recoveries"] = sum(1 for name, _ in r.get("phases", []) if name == "recover")
-    row["phases"] = [[name, round(float(t), 2)] for name, t in r.get("phases", [])]  # (phase, start s)
-    return row
 
 
 def phase_seconds(rows: list[dict]) -> dict[str, float]:
@@ -199,9 +178,9 @@ def main() -> None:
     ap.add_argument("--plot", action="store_true", help="only redraw the summary's .png from its .json")
     ap.add_argument("--summarise", action="store_true",
                     help="only summarise the trials already in the trials file (a run cut short)")
-    ap.add_argument("--resume-any-commit", action="store_true",
-                    help="take the rows in the trials file even where another commit or machine recorded them "
-                         "(the summary then lists them by origin in trial_commits / trial_machines)")
+    ap.add_argument("--force", action="store_true",
+                    help="take the rows in the run's store even where another commit, machine or settings recorded "
+                         "them (the summary then lists them by origin in trial_commits / trial_machines)")
     ap.add_argument("--compare-with", nargs="+", metavar="FILE",
                     help="run nothing: compare OLD's rows with NEW's (default: runs/insertion/trials.jsonl, for "
                          "the trials the other options name) key by key; exit 1 on a difference")
@@ -230,46 +209,40 @@ def main() -> None:
             new = pathlib.Path(args.compare_with[1])
             ok = compare_rows(load_rows(old), load_rows(new), str(old), str(new))
         else:
-            new_rows = load_rows(TRIALS_FILE) if TRIALS_FILE.exists() else []
-            ok = compare_rows(load_rows(old), new_rows, str(old), str(TRIALS_FILE), keys={_key(j) for j in jobs})
+            from tightfit.experiments.sweep import RUNS as SWEEP_RUNS
+            from tightfit.experiments.sweep import RunStore
+
+            new_rows = RunStore(SWEEP_RUNS / name).rows() + RunStore(SWEEP_RUNS / f"{name}_0_1mm").rows()
+            ok = compare_rows(load_rows(old), new_rows, str(old), f"runs/{name}", keys={_key(j) for j in jobs})
         sys.exit(0 if ok else 1)
-    here = provenance()
-    origin = (here["commit"], here["machine"])
-    done = {}  # the last row of each key in the trials file
-    if TRIALS_FILE.exists():
-        for r in load_rows(TRIALS_FILE):
+    # The trials run through the sweep harness (tightfit.experiments.sweep): its store under runs/
+    # resumes a run cut short and refuses rows of another commit, machine or settings (--force).
+    from tightfit.experiments.sweep import RUNS as SWEEP_RUNS
+    from tightfit.experiments.sweep import Condition, RunStore, Sweep, run_sweep
+
+    sweeps = [Sweep(name=name, tasks=(*TASKS, "hexagon"), seeds=tuple(seeds),
+                    conditions=tuple(Condition(t, tracker=t) for t in trackers)),
+              Sweep(name=f"{name}_0_1mm", tasks=("large_circle",), seeds=tuple(seeds),
+                    conditions=tuple(Condition(t, tracker=t, clearance_mm=0.1) for t in trackers))]
+    done, elapsed, todo_n = {}, {}, 0
+    for sw in sweeps:
+        store = RunStore(SWEEP_RUNS / sw.name)
+        before = {r["key"] for r in store.rows()}
+        t_start = time.perf_counter()
+        if args.summarise:
+            rows_sw = [r for r in store.rows() if r["key"] in {s.key for s in sw.trials()}]
+        else:
+            try:
+                rows_sw = run_sweep(sw, store, workers=args.workers, force=args.force)
+            except ValueError as err:
+                raise SystemExit(f"error: {err}")
+        ran = [r for r in rows_sw if r["key"] not in before]
+        todo_n += len(ran)
+        if ran:
+            elapsed[sw.name] = {"trials": len(ran), "wall_s": round(time.perf_counter() - t_start, 1)}
+        for r in rows_sw:
             done[_key(r)] = r
-    wanted = [done[_key(j)] for j in jobs if _key(j) in done]
-    # Rows recorded elsewhere are not mixed in silently: against this checkout when trials are run,
-    # among themselves when only summarising (a run finished at one commit, summarised at a later).
-    foreign = ([r for r in wanted if _origin(r) != origin] if not args.summarise
-               else wanted if len(set(map(_origin, wanted))) > 1 else [])
-    if foreign and not args.resume_any_commit:
-        where = (f"this checkout is {origin[0]} on {origin[1]}" if not args.summarise
-                 else "--summarise takes the rows of one commit and machine")
-        raise SystemExit(f"{TRIALS_FILE} holds rows of these trials from elsewhere ({_origins_text(wanted)}); {where}. "
-                         "Move the file aside to start afresh, or pass --resume-any-commit to mix them in.")
-    todo = [] if args.summarise else [j for j in jobs if _key(j) not in done]
-    print(f"{len(jobs)} trials, {len(wanted)} already done, {len(todo)} to run", flush=True)
-    TRIALS_FILE.parent.mkdir(parents=True, exist_ok=True)
-    elapsed = {}  # wall clock per tracker, for the trials of it that this run did
-    # One trial per worker process (maxtasksperchild=1): OMPL's random generator is process-wide,
-    # so a long-lived worker would plan differently from `tightfit run` with the same seed.
-    with mp.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool, TRIALS_FILE.open("a") as f:
-        k = 0
-        for t in trackers:
-            batch, t_start = [j for j in todo if j["tracker"] == t], time.perf_counter()
-            for r in pool.imap_unordered(_run, batch):
-                k += 1
-                r = {**r, "commit": origin[0], "machine": origin[1]}
-                f.write(json.dumps(r) + "\n")
-                f.flush()
-                done[_key(r)] = r
-                print(f"[{k}/{len(todo)}] {r['tracker']} {r['task']} seed {r['seed']}: "
-                      f"{'OK' if r['success'] else r['reason']} ({r['total_s']:.0f} s sim, {r['wall_s']:.0f} s wall)",
-                      flush=True)
-            if batch:
-                elapsed[t] = {"trials": len(batch), "wall_s": round(time.perf_counter() - t_start, 1)}
+    todo = [None] * todo_n  # (only counted)
     rows = [done[_key(j)] for j in jobs if _key(j) in done]
     origins = Counter(map(_origin, rows))
     result = {"trials_per_object": args.seeds, "first_seed": args.first_seed, "sensing": SENSING,

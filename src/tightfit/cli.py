@@ -190,6 +190,109 @@ def settings(
 
 
 @app.command()
+def sweep(
+    file: Optional[pathlib.Path] = typer.Argument(None, help="a sweep file (TOML: tasks, seeds, [conditions.NAME] "
+                                                             "with tracker, set, clearance_mm); or use the flags"),
+    tasks: str = typer.Option("large_circle", help="comma-separated tasks (the five pegs, hexagon)"),
+    trackers: str = typer.Option("learned", help="comma-separated trackers: one condition each"),
+    seeds: str = typer.Option("1000-1011", help="e.g. 1000-1023 (development; the benchmark reports 0-11)"),
+    set_: list[str] = typer.Option([], "--set", help="override a controller setting in every condition"),
+    clearance_mm: float = typer.Option(0.25),
+    name: Optional[str] = typer.Option(None, help="the run's folder under runs/ (default: the file's name, "
+                                                  "or 'sweep'); rerun with the same name to resume"),
+    workers: Optional[int] = typer.Option(None, help="trials at once (default: the machine's cores)"),
+    backend: str = typer.Option("local", help="local (a process pool) or ray"),
+    address: Optional[str] = typer.Option(None, help="with --backend ray: a cluster's address ('auto', host:port)"),
+    force: bool = typer.Option(False, help="add to a run whose definition, commit or settings differ"),
+) -> None:
+    """Run a grid of trials (tasks x conditions x seeds) into runs/NAME; a rerun resumes."""
+    from tightfit.control.config import parse_assignments
+    from tightfit.experiments.sweep import RUNS, RunStore, Sweep, run_sweep
+
+    try:
+        if file is not None:
+            sw = Sweep.from_toml(file, name=name)
+        else:
+            sw = Sweep.from_dict({"tasks": tasks, "trackers": [t for t in trackers.split(",") if t], "seeds": seeds,
+                                  "set": parse_assignments(set_), "clearance_mm": clearance_mm}, name=name)
+        store = RunStore(RUNS / sw.name)
+        rows = run_sweep(sw, store, backend=backend, workers=workers, address=address, force=force)
+    except (ValueError, OSError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2)
+    ok = sum(r["success"] for r in rows)
+    typer.echo(f"{len(rows)} trials in {store.path}: {ok} inserted. "
+               f"Report: tightfit results table {store.path}")
+
+
+results_app = typer.Typer(no_args_is_help=True, help="Tables, plots and paired comparisons of sweep runs.")
+app.add_typer(results_app, name="results")
+
+
+@results_app.command("table")
+def results_table(
+    run: pathlib.Path = typer.Argument(..., help="a run folder (runs/NAME) or its name"),
+    fmt: str = typer.Option("rich", "--format", help="rich, markdown or csv"),
+) -> None:
+    """The paper's table layout for a run, the paper's numbers beside."""
+    from tightfit.experiments import results
+
+    try:
+        typer.echo(results.table(results.load(run), fmt=fmt))
+    except (ValueError, OSError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2)
+
+
+@results_app.command("plot")
+def results_plot(
+    run: pathlib.Path = typer.Argument(...),
+    out: Optional[pathlib.Path] = typer.Option(None, help="PNG path (default: RUN/summary.png)"),
+) -> None:
+    """Success per condition and task, and the task-time distributions (PNG)."""
+    from tightfit.experiments import results
+
+    try:
+        rows = results.load(run)
+        path = results.plot(rows, out or (pathlib.Path(run) if pathlib.Path(run).is_dir() else
+                                          pathlib.Path("runs") / run) / "summary.png")
+    except (ValueError, OSError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2)
+    typer.echo(f"wrote {path}")
+
+
+@results_app.command("compare")
+def results_compare(
+    run_a: pathlib.Path = typer.Argument(..., help="the baseline run"),
+    run_b: pathlib.Path = typer.Argument(..., help="the run compared with it"),
+    condition_a: Optional[str] = typer.Option(None, help="the condition of run A to compare (if it has several)"),
+    condition_b: Optional[str] = typer.Option(None, help="the condition of run B"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
+    """Pair the trials of two runs by (task, seed): success difference (exact McNemar, bootstrap
+    interval) and paired median time difference; says when the difference is within noise."""
+    import dataclasses
+
+    from tightfit.experiments import results
+
+    try:
+        a, b = results.load(run_a), results.load(run_b)
+        if condition_a:
+            a = [r for r in a if r["condition"] == condition_a]
+        if condition_b:
+            b = [r for r in b if r["condition"] == condition_b]
+        cmp = results.compare(a, b)
+    except (ValueError, OSError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2)
+    if as_json:
+        typer.echo(json.dumps(dataclasses.asdict(cmp), indent=2))
+    else:
+        typer.echo(cmp.text(str(run_a), str(run_b)))
+
+
+@app.command()
 def version() -> None:
     """Print the package version."""
     from tightfit import __version__
@@ -357,3 +460,7 @@ def hand_eval(
 
 
 app.add_typer(hand_app, name="hand")
+
+
+if __name__ == "__main__":
+    app()
