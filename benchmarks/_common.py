@@ -14,7 +14,7 @@ from tightfit.provenance import machine
 
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 RUNS = RESULTS.parent.parent / "runs"  # git-ignored: per-trial rows, partial and A/B runs
-CANONICAL = ("workcell", "handmodel", "tracker", "insertion")
+CANONICAL = ("workcell", "handmodel", "tracker", "insertion", "sweep_scaling")
 # The camera model every benchmark measures with today (the workcell camera's own noise model);
 # recorded as "sensing" in the files where sensing matters (tracker, insertion, workcell), so that
 # a later "realistic" sensing cannot be confused with it.
@@ -36,6 +36,8 @@ def provenance() -> dict:
 def dumps_result(result: dict) -> str:
     """JSON with an indent of 2, but each row of a "trials" list on one line of its own (so that a
     file with a few hundred trials stays readable and diffs row by row)."""
+    if not isinstance(result.get("trials"), list):
+        return json.dumps(result, indent=2) + "\n"
     body = {k: v for k, v in result.items() if k != "trials"}
     text = json.dumps(body, indent=2)
     if "trials" in result:
