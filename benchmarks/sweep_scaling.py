@@ -49,13 +49,17 @@ def main() -> None:
             rows = run_sweep(_limited(sweep, keys), store, backend=backend, workers=workers, progress=True)
             wall = time.perf_counter() - t0
         trial_wall = sum(r["wall_s"] for r in rows)
-        overhead = (wall * workers - trial_wall) / len(rows)  # per trial, in worker-seconds
+        # What the trials themselves cost is their wall time on the in-process-imported local run
+        # (a fresh Ray worker imports the trial's modules inside the trial's own clock); all the
+        # rest, per trial in worker-seconds, is the harness's overhead.
+        reference_wall = trial_wall if reference is None else result["local_1"]["trial_wall_s_sum"]
+        overhead = (wall * workers - reference_wall) / len(rows)
         same = [{k: r[k] for k in ("key", "outcome", "total_s", "hand_actions", "phases")} for r in rows]
         if reference is None:
             reference = same
         result[label] = {"backend": backend, "workers": workers, "wall_s": round(wall, 1),
                          "trial_wall_s_sum": round(trial_wall, 1), "overhead_s_per_trial": round(overhead, 2),
-                         "overhead_fraction": round(overhead / (trial_wall / len(rows)), 4),
+                         "overhead_fraction": round(overhead / (reference_wall / len(rows)), 4),
                          "max_rss_mb_per_worker": max(r["max_rss_mb"] for r in rows),
                          "rows_equal_local_1": sorted(same, key=str) == sorted(reference, key=str)}
         print(label, json.dumps(result[label]), flush=True)
