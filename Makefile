@@ -51,6 +51,7 @@ results: setup
 	$(PY) benchmarks/handmodel.py
 	$(PY) benchmarks/tracker.py
 	$(PY) benchmarks/insertion.py --trackers oracle,learned
+	$(PY) benchmarks/sweep_scaling.py
 	$(PY) benchmarks/report.py
 
 clean:
