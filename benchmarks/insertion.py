@@ -224,7 +224,7 @@ def main() -> None:
                     conditions=tuple(Condition(t, tracker=t) for t in trackers)),
               Sweep(name=f"{name}_0_1mm", tasks=("large_circle",), seeds=tuple(seeds),
                     conditions=tuple(Condition(t, tracker=t, clearance_mm=0.1) for t in trackers))]
-    done, elapsed, todo_n = {}, {}, 0
+    done, elapsed, trials_run = {}, {}, 0
     for sw in sweeps:
         store = RunStore(SWEEP_RUNS / sw.name)
         before = {r["key"] for r in store.rows()}
@@ -237,12 +237,11 @@ def main() -> None:
             except ValueError as err:
                 raise SystemExit(f"error: {err}")
         ran = [r for r in rows_sw if r["key"] not in before]
-        todo_n += len(ran)
+        trials_run += len(ran)
         if ran:
             elapsed[sw.name] = {"trials": len(ran), "wall_s": round(time.perf_counter() - t_start, 1)}
         for r in rows_sw:
             done[_key(r)] = r
-    todo = [None] * todo_n  # (only counted)
     rows = [done[_key(j)] for j in jobs if _key(j) in done]
     origins = Counter(map(_origin, rows))
     result = {"trials_per_object": args.seeds, "first_seed": args.first_seed, "sensing": SENSING,
@@ -251,7 +250,7 @@ def main() -> None:
               # wall_s: this run's wall clock, over the trials it ran (trials_resumed more were in the
               # file already, their time not in it)
               "wall_s": round(float(sum(e["wall_s"] for e in elapsed.values())), 1),
-              "trials_run": len(todo), "trials_resumed": len(rows) - len(todo),
+              "trials_run": trials_run, "trials_resumed": len(rows) - trials_run,
               "wall_s_sum_of_trials": round(sum(r["wall_s"] for r in rows), 1),
               "workers": args.workers, "wall_clock_by_tracker_this_run": elapsed,
               "trial_commits": dict(Counter(c for c, _ in map(_origin, rows))),
