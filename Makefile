@@ -3,6 +3,8 @@ SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
+# The commit speed.json measures the current code against: the last one before issue 60's work.
+SPEED_BASELINE ?= 926d02b
 APT_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libosmesa6 libusb-1.0-0
 
 .PHONY: setup demo demo-workcell test test-slow bench results clean
@@ -52,6 +54,7 @@ results: setup
 	$(PY) benchmarks/tracker.py
 	$(PY) benchmarks/insertion.py --trackers oracle,learned
 	$(PY) benchmarks/sweep_scaling.py
+	$(PY) benchmarks/speed.py --baseline $(SPEED_BASELINE)
 	$(PY) benchmarks/report.py
 
 clean:

@@ -14,7 +14,7 @@ from tightfit.provenance import machine
 
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 RUNS = RESULTS.parent.parent / "runs"  # git-ignored: per-trial rows, partial and A/B runs
-CANONICAL = ("workcell", "handmodel", "tracker", "insertion", "sweep_scaling")
+CANONICAL = ("workcell", "handmodel", "tracker", "insertion", "sweep_scaling", "speed")
 # The camera model every benchmark measures with today (the workcell camera's own noise model);
 # recorded as "sensing" in the files where sensing matters (tracker, insertion, workcell), so that
 # a later "realistic" sensing cannot be confused with it.
