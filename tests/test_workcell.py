@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+import mujoco
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -123,4 +124,35 @@ def test_hand_on_the_arm_grasps_lifts_and_carries_the_peg(peg: str) -> None:
     assert slip_m < 2e-3, f"peg slipped {slip_m * 1e3:.2f} mm in the hand while the arm moved"
     touching = {c[1] for c in gt.contacts_of(wc.peg_name)}
     assert touching and all(name.startswith("hand/") for name in touching)
+    wc.close()
+
+
+def test_camera_composite_is_the_full_render_bit_for_bit() -> None:
+    """The camera renders the static scene once and composites the moving part onto it
+    (camera._RgbdRenderer): every frame of a grasp, lift and carry, the peg in the fingers and
+    against the table, must equal the plain render of everything, to the bit; a static geom
+    changed at run time (a recoloured table) must show at once."""
+    from tightfit.sim.scripted import scripted_grasp
+
+    wc = Workcell(WorkcellConfig(peg="triangle", seed=3))
+    renderer, cam_id = wc.camera._renderer, wc.camera._cam_id
+    assert renderer.composite
+
+    def same_as_full() -> None:
+        (rgb, d), (rgb_full, d_full) = renderer.render(wc.data, cam_id), renderer.render_full(wc.data, cam_id)
+        assert np.array_equal(rgb, rgb_full) and np.array_equal(d, d_full)
+
+    frames = []
+    wc.add_observer(lambda _wc: frames.append(same_as_full()), 0.2)
+    mover, at, R = scripted_grasp(wc)
+    mover.move_to(at + [0.0, 0.0, 0.10], R, duration_s=1.0)
+    mover.move_to(at + [-0.08, 0.12, 0.12], R, duration_s=1.0)
+    assert len(frames) > 20
+    table = mujoco.mj_name2id(wc.model, mujoco.mjtObj.mjOBJ_GEOM, "table")
+    before = renderer.render(wc.data, cam_id)[0].copy()
+    wc.model.geom_rgba[table] = [0.2, 0.6, 0.2, 1.0]
+    wc.model.geom_matid[table] = -1
+    after = renderer.render(wc.data, cam_id)[0]
+    assert np.mean(np.any(after != before, axis=-1)) > 0.3  # the table fills much of the view
+    same_as_full()
     wc.close()

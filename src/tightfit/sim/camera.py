@@ -247,7 +247,15 @@ def T_world_cam_opencv(
 
 # --- rendering ----------------------------------------------------------------------------------
 class _RgbdRenderer:
-    """One-pass RGB + metric depth rendering on top of mujoco.Renderer."""
+    """One-pass RGB + metric depth rendering on top of mujoco.Renderer.
+
+    A frame is the scene's static part (the geoms welded to the world: table, room, hole block),
+    rendered once and kept, composited with its dynamic part (arm, hand, peg) rendered alone each
+    frame: the nearer surface wins at each pixel, as in a depth-tested render of everything. With
+    no shadows, reflections, transparency or multisampling a pixel's colour and depth depend on
+    its nearest surface alone, so the composite is the full render, bit for bit (tested), at a
+    third of the cost in software GL: the textured table covers most of the image. The static
+    part is rendered again whenever its geoms, materials or lights change (static_key)."""
 
     def __init__(self, model: mujoco.MjModel, width: int, height: int) -> None:
         # The MSAA sample count is read when the GL context is made: set it only for that moment,
@@ -273,15 +281,42 @@ class _RgbdRenderer:
         # One mjr_render and one read of both buffers, instead of Renderer's two full renders
         # (colour, then depth); needs Renderer internals, so fall back to the public path.
         r = self._renderer
-        self._one_pass = all(hasattr(r, a) for a in ("_mjr_context", "_rect", "_gl_context"))
+        self._one_pass = all(hasattr(r, a) for a in ("_mjr_context", "_rect", "_gl_context", "_scene_option"))
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
-        self._depth = np.empty((height, width), dtype=np.float32)
+        self._zbuf = np.empty((height, width), dtype=np.float32)
+        # The composite holds only where a pixel's look depends on its nearest surface alone.
+        self.composite = (RENDER_MSAA_SAMPLES == 0 and not np.any(model.geom_rgba[:, 3] < 1)
+                          and not np.any(model.mat_rgba[:, 3] < 1))
+        self._static_geoms = np.flatnonzero(model.body_weldid[model.geom_bodyid] == 0)
+        self._background: tuple[bytes, NDArray, NDArray] | None = None  # (static_key, rgb, zbuf)
+
+    def _pass(self, data: mujoco.MjData, camera: int, catmask: int) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+        """The scene's categories in catmask, rendered: RGB and the raw depth buffer (GL's rows)."""
+        r = self._renderer
+        cam = mujoco.MjvCamera()
+        cam.type, cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, camera
+        mujoco.mjv_updateScene(self._model, data, r._scene_option, None, cam, catmask, r.scene)
+        if r._gl_context:
+            r._gl_context.make_current()
+        mujoco.mjr_render(r._rect, r.scene, r._mjr_context)
+        mujoco.mjr_readPixels(self._rgb, self._zbuf, r._rect, r._mjr_context)
+        return self._rgb, self._zbuf
+
+    def static_key(self, data: mujoco.MjData) -> bytes:
+        """What the static part's look depends on that could change at run time."""
+        m, g = self._model, self._static_geoms
+        return b"".join(np.ascontiguousarray(a).tobytes() for a in (
+            data.geom_xpos[g], data.geom_xmat[g], m.geom_rgba[g], m.geom_matid[g], m.geom_size[g],
+            m.mat_rgba, data.light_xpos, data.light_xdir, m.light_diffuse, m.light_ambient, m.light_specular,
+            m.light_active))
 
     def render(
         self, data: mujoco.MjData, camera: int | str
     ) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
         """Noise-free RGB (H, W, 3) uint8 and depth (H, W) float32 in metres, 0 where no surface."""
         r = self._renderer
+        if isinstance(camera, str):
+            camera = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if not self._one_pass:
             r.update_scene(data, camera)
             rgb = r.render()
@@ -293,12 +328,29 @@ class _RgbdRenderer:
                 r.disable_depth_rendering()
             far = self._model.vis.map.zfar * self._model.stat.extent
             return rgb, np.where(depth < 0.999 * far, depth, 0).astype(np.float32)
-        r.update_scene(data, camera)
-        if r._gl_context:
-            r._gl_context.make_current()
-        mujoco.mjr_render(r._rect, r.scene, r._mjr_context)
-        mujoco.mjr_readPixels(self._rgb, self._depth, r._rect, r._mjr_context)
-        return np.flipud(self._rgb).copy(), self._metric_depth(np.flipud(self._depth))
+        if not self.composite:
+            rgb, zbuf = self._pass(data, camera, mujoco.mjtCatBit.mjCAT_ALL.value)
+            return np.flipud(rgb).copy(), self._metric_depth(np.flipud(zbuf))
+        key = self.static_key(data)
+        if self._background is None or self._background[0] != key:
+            rgb, zbuf = self._pass(data, camera, mujoco.mjtCatBit.mjCAT_STATIC.value)
+            self._background = (key, rgb.copy(), zbuf.copy())
+        _, bg_rgb, bg_z = self._background
+        rgb_dyn, z_dyn = self._pass(data, camera, mujoco.mjtCatBit.mjCAT_DYNAMIC.value)
+        rgb, zbuf = bg_rgb.copy(), bg_z.copy()
+        rows = np.flatnonzero(z_dyn.any(axis=1))  # only the dynamic part's bounding box
+        if len(rows):
+            cols = np.flatnonzero(z_dyn[rows[0]:rows[-1] + 1].any(axis=0))
+            box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+            nearer = z_dyn[box] > bg_z[box]  # reversed Z: a larger value is nearer (0: nothing)
+            np.copyto(rgb[box], rgb_dyn[box], where=nearer[..., None])
+            np.copyto(zbuf[box], z_dyn[box], where=nearer)
+        return np.flipud(rgb).copy(), self._metric_depth(np.flipud(zbuf))
+
+    def render_full(self, data: mujoco.MjData, camera: int) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+        """The same frame rendered the plain way, all of the scene at once (tests compare the two)."""
+        rgb, zbuf = self._pass(data, camera, mujoco.mjtCatBit.mjCAT_ALL.value)
+        return np.flipud(rgb).copy(), self._metric_depth(np.flipud(zbuf))
 
     def _metric_depth(self, zbuf: NDArray[np.float32]) -> NDArray[np.float32]:
         """Metric depth along the optical axis from MuJoCo's reversed-Z depth buffer."""
