@@ -95,6 +95,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     if view is None:
         return T_prev, 0.0, 0.0
     win, d_model = view
+    d_obs = None
     if len(rivals):
         # Every start is scored in T_prev's window; T_prev's render serves ICP if it wins.
         _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
@@ -106,6 +107,7 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
             if view is None:
                 return T_prev, 0.0, 0.0
             win, d_model = view
+            d_obs = None  # another window
     model_pts, normals = _surface_with_normals(d_model, win, K)
     half = win.side_px / 2
     obs = backproject(frame.depth_m, K, stride, (win.u - half, win.v - half, win.u + half + 1, win.v + half + 1))
@@ -121,7 +123,8 @@ def icp_step(renderer: PriorRenderer, m: ObjectModel, T_prev: NDArray, frame: RG
     reg = _register(source, target, o3d.pipelines.registration.TransformationEstimationPointToPlane(
         o3d.pipelines.registration.TukeyLoss(k=0.005)))
     candidates, best = [reg], None
-    _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
+    if d_obs is None:
+        _, d_obs = crop_observed(frame.rgb, frame.depth_m, win, n=d_model.shape[0])
     if keep_start:
         best = (T_prev, 0.0, float(depth_agreement(d_model, d_obs, tol_m)[0]))
     diverged = _step_too_large(np.asarray(reg.transformation))

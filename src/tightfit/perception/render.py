@@ -25,6 +25,7 @@ CROP_MARGIN = 1.25  # choice: crop side = margin x projected bounding-sphere dia
 ZNEAR_M = 0.05
 ZFAR_M = 5.0
 _R_MJ_CV = np.diag([1.0, -1.0, -1.0])  # OpenCV camera axes -> MuJoCo camera axes
+MEMO_RENDERS = 8  # the renders kept for reuse (a frame makes about eight)
 _PARK_Z_M = 50.0  # hidden objects sit behind the camera (MuJoCo cameras look along -z)
 
 
@@ -111,6 +112,11 @@ class PriorRenderer:
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                      mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_HAZE):
             self._renderer.scene.flags[flag] = 0
+        self._camera = mujoco.MjvCamera()
+        self._camera.type, self._camera.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, 0
+        self._buffers: dict[int, tuple[NDArray, NDArray]] = {}
+        self._memo: dict[tuple, tuple[NDArray, NDArray]] = {}  # the newest renders, oldest first
+        self.memo_hits = 0
 
     def _park(self, name: str) -> None:
         i = self._mocap[name]
@@ -130,6 +136,13 @@ class PriorRenderer:
         if self.pixel_aligned:
             window = window.pixel_aligned()
             n = min(int(window.side_px), self.max_px)  # a window that large is resampled
+        # A pose rendered again in the same window (the network's prior, where the polish kept
+        # the prediction; a rival start scored twice) is the same image: render it once.
+        key = (name, T_cam_obj.tobytes(), window, n, K)
+        if key in self._memo:
+            rgb, depth = self._memo[key]
+            self.memo_hits += 1
+            return rgb.copy(), depth.copy(), window
         i = self._mocap[name]
         T_mj = _R_MJ_CV @ T_cam_obj[:3, :3]
         q = np.zeros(4)
@@ -139,7 +152,8 @@ class PriorRenderer:
         mujoco.mj_kinematics(self._model, self._data)
         mujoco.mj_camlight(self._model, self._data)
         r = self._renderer
-        r.update_scene(self._data, camera=0)
+        mujoco.mjv_updateScene(self._model, self._data, r._scene_option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL.value, r.scene)
         # The crop window's edges on the near plane (GL: x right, y up).
         half = window.side_px / 2.0
         left = (window.u - half - K.cx) / K.fx * ZNEAR_M
@@ -156,14 +170,18 @@ class PriorRenderer:
         if r._gl_context:
             r._gl_context.make_current()
         rect = mujoco.MjrRect(0, 0, n, n)
-        rgb = np.empty((n, n, 3), dtype=np.uint8)
-        zbuf = np.empty((n, n), dtype=np.float32)
+        if n not in self._buffers:  # read into the same arrays each time (the results are copies)
+            self._buffers[n] = (np.empty((n, n, 3), dtype=np.uint8), np.empty((n, n), dtype=np.float32))
+        rgb, zbuf = self._buffers[n]
         mujoco.mjr_render(rect, r.scene, r._mjr_context)
         mujoco.mjr_readPixels(rgb, zbuf, rect, r._mjr_context)
         self._park(name)
         rgb = np.flipud(rgb).copy()
-        zbuf = np.flipud(zbuf)
-        return rgb, _metric_depth(zbuf), window
+        depth = _metric_depth(np.flipud(zbuf))
+        self._memo[key] = (rgb.copy(), depth.copy())
+        if len(self._memo) > MEMO_RENDERS:
+            del self._memo[next(iter(self._memo))]
+        return rgb, depth, window
 
     def aligned_for_static(self, static: tuple[str, ...], enabled: bool) -> "PriorRenderer":
         """The renderer for the static objects' polish (a tracker's static_pixel_aligned): this one,
