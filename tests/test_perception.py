@@ -899,3 +899,49 @@ def test_free_space_violation_counts_only_points_the_camera_sees_past():
     mixed = np.vstack([front[right][:10], behind[right]])
     assert free_space_violation(mixed, np.eye(4), depth, K, 0.004) == pytest.approx(10 / (10 + right.sum()))
     assert free_space_violation(front[~right], np.eye(4), depth, K, 0.004) == 0.0
+
+
+# --- the speed-ups compute what the plain versions computed (issue 60) ---------------------------
+
+def test_cross_is_numpys_to_the_bit():
+    from tightfit.perception.se3 import cross
+
+    rng = np.random.default_rng(7)
+    for a_shape, b_shape in (((5000, 3), (5000, 3)), ((64, 64, 3), (64, 64, 3)), ((300, 3), (3,))):
+        a, b = rng.normal(size=a_shape), rng.normal(size=b_shape)
+        assert np.array_equal(cross(a, b), np.cross(a, b))
+
+
+def test_crop_observed_is_the_plain_gather_to_the_bit():
+    from tightfit.perception.render import CropWindow, crop_observed
+
+    rng = np.random.default_rng(8)
+    rgb = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    depth = rng.uniform(0.3, 1.5, (480, 640)).astype(np.float32)
+    for win in (CropWindow(320.3, 240.7, 90.0), CropWindow(10.0, 470.0, 150.0), CropWindow(630.5, 5.2, 64.0)):
+        got_rgb, got_d = crop_observed(rgb, depth, win)
+        # The plain version: one (n, n) gather of the nearest pixels, zero outside the image.
+        uu, vv = win.sample_grid()
+        ui, vi = np.rint(uu).astype(int), np.rint(vv).astype(int)
+        inside = (ui >= 0) & (ui < 640) & (vi >= 0) & (vi < 480)
+        want_rgb = rgb[np.clip(vi, 0, 479), np.clip(ui, 0, 639)] * inside[..., None]
+        want_d = depth[np.clip(vi, 0, 479), np.clip(ui, 0, 639)] * inside
+        assert np.array_equal(got_rgb, want_rgb) and np.array_equal(got_d, want_d)
+        assert (~inside).any() or win.u == 320.3  # the edge windows do reach outside
+
+
+def test_prior_renders_reused_are_the_renders_made_again(pear_models):
+    from tightfit.perception.render import PriorRenderer
+
+    peg = pear_models[0]
+    T_a = make_T(so3_exp([2.0, 0.2, 0.1]), [0.01, 0.02, 0.6])
+    T_b = make_T(so3_exp([2.1, 0.1, 0.3]), [0.02, 0.01, 0.62])
+    cached, plain = PriorRenderer(list(pear_models)), PriorRenderer(list(pear_models))
+    first = cached.render("pear", T_a, K)
+    first[0][:] = 0  # a caller writing into its result must not change what is reused
+    cached.render("pear", T_b, K)
+    again = cached.render("pear", T_a, K)
+    assert cached.memo_hits == 1
+    fresh = plain.render("pear", T_a, K)
+    assert np.array_equal(again[0], fresh[0]) and np.array_equal(again[1], fresh[1]) and again[2] == fresh[2]
+    assert (fresh[1] > 0).sum() > 200 and peg.name == "pear"

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from tightfit.perception.models import ObjectModel
 from tightfit.perception.pointcloud import backproject, open3d, to_o3d, transform
 from tightfit.perception.render import CropWindow, PriorRenderer, crop_observed, crop_window_for
-from tightfit.perception.se3 import inv, make_T, so3_exp, so3_log
+from tightfit.perception.se3 import cross, inv, make_T, so3_exp, so3_log
 from tightfit.perception.tracker import Tracker, depth_agreement
 from tightfit.robot.interfaces import Camera, Clock, RGBDFrame
 
@@ -196,7 +196,7 @@ def _surface_with_normals(d_model: NDArray, win: CropWindow, K) -> tuple[NDArray
         reached[b] |= same
         tangents.append(t)
         has &= reached
-    nrm = np.cross(tangents[0], tangents[1])
+    nrm = cross(tangents[0], tangents[1])
     norm = np.linalg.norm(nrm, axis=-1)
     keep = has & (norm > 0)
     pts, nrm = P[keep], nrm[keep] / norm[keep][:, None]
@@ -233,7 +233,7 @@ def _well_constrained_part(motion: NDArray, reg, model_pts: NDArray, normals: ND
     if len(corr) < 6:
         return motion
     q, n = model_pts[corr[:, 1]] - centre, normals[corr[:, 1]]
-    J = np.hstack([np.cross(q, n) / radius_m, n])
+    J = np.hstack([cross(q, n) / radius_m, n])
     w, V = np.linalg.eigh(J.T @ J)
     good = V[:, w > DEGENERATE_RATIO * w[-1]]
     if good.shape[1] == 6:
@@ -248,7 +248,7 @@ def _well_constrained_part(motion: NDArray, reg, model_pts: NDArray, normals: ND
 def _own_turn_view(T_prev: NDArray, model_pts: NDArray, normals: NDArray, centre: NDArray, radius_m: float) -> float:
     """How well the visible surface constrains a turn about the object's own axis: its
     point-to-plane information as a fraction of the best constrained direction's."""
-    J = np.hstack([np.cross(model_pts - centre, normals) / radius_m, normals])
+    J = np.hstack([cross(model_pts - centre, normals) / radius_m, normals])
     H = J.T @ J
     e = np.concatenate([T_prev[:3, 2], np.zeros(3)])
     return float(e @ H @ e / max(float(np.linalg.eigvalsh(H)[-1]), 1e-300))
@@ -381,7 +381,7 @@ def _projective_refine(motion: NDArray, model_pts: NDArray, normals: NDArray, de
         wt = (1.0 - (r / PROJECTIVE_TUKEY_M) ** 2) ** 2
         c_now = R @ centre + t
         q = p - c_now  # about the object's centre, rotation scaled by its size
-        J = np.hstack([np.cross(q, n) / radius_m, n])
+        J = np.hstack([cross(q, n) / radius_m, n])
         H = J.T @ (J * wt[:, None])
         H += 1e-6 * np.trace(H) * np.eye(6)  # directions the view does not fix stay where they are
         xi = -np.linalg.solve(H, J.T @ (wt * r))

@@ -76,9 +76,9 @@ def crop_observed(rgb: NDArray, depth_m: NDArray, window: CropWindow,
     vi = np.rint(window.v + s).astype(np.int64)
     h, w = depth_m.shape
     inside = ((vi >= 0) & (vi < h))[:, None] & ((ui >= 0) & (ui < w))[None, :]
-    rows, cols = np.clip(vi, 0, h - 1)[:, None], np.clip(ui, 0, w - 1)[None, :]
-    rgb_c = rgb[rows, cols]
-    d_c = depth_m[rows, cols].astype(np.float32)
+    rows, cols = np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)
+    rgb_c = rgb[rows][:, cols]  # rows, then columns: faster than one (n, n) gather, the same pixels
+    d_c = depth_m[rows][:, cols].astype(np.float32)
     rgb_c[~inside] = 0
     d_c[~inside] = 0.0
     return rgb_c.astype(np.uint8, copy=False), d_c

@@ -16,6 +16,22 @@ def so3_log(R: NDArray) -> NDArray[np.float64]:
     return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
 
 
+def cross(a: NDArray, b: NDArray) -> NDArray[np.float64]:
+    """np.cross of (..., 3) arrays, the same arithmetic in the same order (so the same bits)
+    without its axis shuffling, which made it 4-5x slower on the tracker's (n, 3) point sets."""
+    a, b = np.asarray(a), np.asarray(b)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.multiply(a1, b2, out=out[..., 0])
+    out[..., 0] -= a2 * b1
+    np.multiply(a2, b0, out=out[..., 1])
+    out[..., 1] -= a0 * b2
+    np.multiply(a0, b1, out=out[..., 2])
+    out[..., 2] -= a1 * b0
+    return out
+
+
 def make_T(R: NDArray, t: NDArray) -> NDArray[np.float64]:
     T = np.eye(4)
     T[:3, :3] = R
