@@ -4,7 +4,8 @@ Run: `make bench` or `.venv/bin/python benchmarks/workcell.py`. Writes
 benchmarks/results/workcell.json. Targets (issue 2): physics >= 10x real time on one core with
 the arm, the hand and a held peg in the hole touching its walls; <= 12 ms per 640x480 RGB-D
 frame; arm error median 0.8-1.6 cm, max 2-3 cm over 50 targets; the arm controller's call (run
-every physics step) well under 30 us.
+every physics step) well under 30 us. Also the depth noise on a flat plate at 0.3-1.0 m through the
+ideal and the realistic (D415 stereo) depth model (issue 54).
 """
 from __future__ import annotations
 
@@ -62,6 +63,26 @@ def controller_call_us(calls: int = 2000, batches: int = 5) -> float:
     return best * 1e6
 
 
+def plate_noise(depths_m=(0.3, 0.5, 0.7, 1.0), frames: int = 16) -> dict:
+    """A flat plate facing the camera, through the ideal and the realistic depth model (issue 54):
+    residual standard deviation (mm) against the D415's measured power law, correlation length
+    (px), fixed-pattern fraction (what the mean of `frames` frames keeps)."""
+    from tightfit.sim.camera import DepthNoiseModel
+    from tightfit.sim.stereo_depth import StereoDepthModel, plate_statistics
+
+    out = {}
+    for label, model in (("ideal", DepthNoiseModel()), ("realistic", StereoDepthModel())):
+        rows = {}
+        for z in depths_m:
+            st = plate_statistics(model, z, frames=frames)
+            rows[f"{z:.1f}m"] = {"residual_sd_mm": round(st["residual_sd_m"] * 1e3, 3),
+                                 "d415_measured_law_mm": round(float(StereoDepthModel().sigma_m(z)) * 1e3, 3),
+                                 "correlation_px": st["correlation_px"], "fixed_fraction": st["fixed_fraction"]}
+        out[label] = rows
+    out["frames_averaged"] = frames
+    return out
+
+
 def main() -> None:
     result: dict = {"sensing": SENSING}  # the render-with-noise time depends on the camera model
     print("physics ...", flush=True)
@@ -104,6 +125,8 @@ def main() -> None:
     pen = {name: round(measure_wall_penetration_m(name, side_force_n=10.0) * 1e3, 4) for name in PEG_PROFILES}
     result["wall_penetration_mm_at_10N"] = max(pen.values())
     result["wall_penetration_mm_at_10N_per_peg"] = pen
+    result["depth_noise_on_a_plate"] = plate_noise()
+    print(result["depth_noise_on_a_plate"], flush=True)
     path = write_result("workcell", result)
     print(f"wrote {path}")
 

@@ -16,6 +16,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -23,6 +24,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from tightfit.robot.interfaces import Camera, CameraIntrinsics, RGBDFrame
 from tightfit.rendering import metric_depth
+
+if TYPE_CHECKING:
+    from tightfit.sim.calibration import CalibrationError
+    from tightfit.sim.stereo_depth import StereoDepthModel
 
 # --- D415-like sensor constants (docs/facts.md where facts, "choice" where ours) -------------------
 IMAGE_WIDTH_PX = 640
@@ -109,8 +114,10 @@ class DepthNoiseModel:
         mask[:-1, :] |= jump_y
         return mask
 
-    def apply(self, depth_m: NDArray[np.floating], rng: np.random.Generator) -> NDArray[np.float32]:
-        """A noisy float32 sensor reading of the true depth image depth_m (0 = no surface)."""
+    def apply(self, depth_m: NDArray[np.floating], rng: np.random.Generator,
+              rgb: NDArray[np.uint8] | None = None) -> NDArray[np.float32]:
+        """A noisy float32 sensor reading of the true depth image depth_m (0 = no surface); rgb
+        is not used (stereo_depth.StereoDepthModel, the realistic model, uses it)."""
         true = np.asarray(depth_m, dtype=np.float32)
         # float32 and in place throughout: this runs on 0.3 M pixels 30 times a simulated second.
         k = np.float32(self.subpixel_disparity_px / (self.native_focal_px * self.baseline_m))
@@ -403,9 +410,9 @@ class SimCamera(Camera):
         seed: int,
         noise: bool = True,
         *,
-        depth_noise: DepthNoiseModel | None = None,
+        depth_noise: DepthNoiseModel | StereoDepthModel | None = None,
         rgb_noise: RgbNoiseModel | None = None,
-        T_world_cam_calibrated: NDArray[np.float64] | None = None,
+        calibration: CalibrationError | None = None,
     ) -> None:
         self._model = model
         self._data = data
@@ -439,14 +446,15 @@ class SimCamera(Camera):
             warnings.warn(
                 f"near clip plane {znear:.3f} m is beyond the sensor's minimum range", stacklevel=2
             )
-        # Extrinsics "from calibration": exact unless the workcell injects a calibration error.
-        if T_world_cam_calibrated is not None:
-            self._T_world_cam = np.array(T_world_cam_calibrated, dtype=float)
-        else:
-            world_fixed = model.cam_bodyid[self._cam_id] == 0
-            self._T_world_cam = T_world_cam_opencv(
-                model, None if world_fixed else data, camera_name
-            )
+        # The camera "from calibration" (what the controller gets): exact unless the workcell
+        # injects a calibration error (sim/calibration.py); the image is rendered with the truth.
+        world_fixed = model.cam_bodyid[self._cam_id] == 0
+        self._T_world_cam_true = T_world_cam_opencv(model, None if world_fixed else data, camera_name)
+        self._intrinsics_true = self._intrinsics
+        self._T_world_cam = self._T_world_cam_true.copy()
+        if calibration is not None:
+            self._T_world_cam = calibration.extrinsics(self._T_world_cam_true)
+            self._intrinsics = calibration.intrinsics(self._intrinsics_true)
         self._renderer: _RgbdRenderer | None = _RgbdRenderer(model, IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX)
         self._cached_tick: int | None = None
         self._cached_frame: RGBDFrame | None = None
@@ -454,12 +462,23 @@ class SimCamera(Camera):
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
+        """The intrinsics from calibration."""
         return self._intrinsics
 
     @property
     def T_world_cam(self) -> NDArray[np.float64]:
         """4x4 pose of the camera (OpenCV convention) in the world frame, from calibration."""
         return self._T_world_cam.copy()
+
+    @property
+    def true_intrinsics(self) -> CameraIntrinsics:
+        """The intrinsics the image is rendered with (the simulator's side, not an interface's)."""
+        return self._intrinsics_true
+
+    @property
+    def true_T_world_cam(self) -> NDArray[np.float64]:
+        """The pose the image is rendered from (the simulator's side, not an interface's)."""
+        return self._T_world_cam_true.copy()
 
     @property
     def frame_rate_hz(self) -> float:
@@ -482,7 +501,7 @@ class SimCamera(Camera):
             # One generator per (seed, tick): a frame's noise does not depend on which earlier
             # ticks happened to be requested.
             rng = np.random.default_rng([self._seed % 2**63, tick % 2**63])
-            depth = self.depth_noise.apply(depth, rng)
+            depth = self.depth_noise.apply(depth, rng, rgb=rgb)
             rgb = self.rgb_noise.apply(rgb, rng)
         rgb.flags.writeable = False
         depth.flags.writeable = False

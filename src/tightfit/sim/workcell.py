@@ -20,9 +20,11 @@ from tightfit.robot.wam import WamKinematics
 from tightfit.sim import arm as sim_arm
 from tightfit.sim import camera as sim_camera
 from tightfit.sim import hand as sim_hand
+from tightfit.sim.calibration import CalibrationError
 from tightfit.sim.evaluation import GroundTruth
 from tightfit.sim.objects import DEFAULT_CLEARANCE_M, HoleSpec, PegSpec, add_hole, add_peg
 from tightfit.sim.physics import TIMESTEP_S, apply_default_options
+from tightfit.sim.stereo_depth import StereoDepthModel
 
 TABLE_SIZE_M = (0.7, 0.6, 0.02)  # half-sizes; top surface at z = 0
 TABLE_CENTRE_XY_M = (0.45, 0.0)
@@ -48,6 +50,9 @@ def flange_down(yaw_rad: float) -> NDArray[np.float64]:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R_WORLD_FLANGE_DOWN
 
 
+SENSING = ("ideal", "realistic")
+
+
 @dataclass(frozen=True)
 class WorkcellConfig:
     """Everything that defines a workcell instance; the same config gives the same trial."""
@@ -62,6 +67,8 @@ class WorkcellConfig:
     peg_pose: tuple[float, float, float] | None = None
     hole_pose: tuple[float, float, float] | None = None
     camera_noise: bool = True
+    # "ideal": white, zero-mean depth noise; "realistic": a D415's stereo errors (sim/stereo_depth.py).
+    sensing: str = "ideal"
     peg_in_hole: bool = False  # start with the peg seated in its hole (benchmarks, tests)
     timestep_s: float = TIMESTEP_S
 
@@ -114,6 +121,8 @@ class Workcell:
     """Builds and steps the simulated workcell; exposes robot interfaces and ground truth."""
 
     def __init__(self, config: WorkcellConfig = WorkcellConfig()):
+        if config.sensing not in SENSING:
+            raise ValueError(f"unknown sensing {config.sensing!r}; choose from {', '.join(SENSING)}")
         self.config = config
         self.peg_name = config.peg_name
         self.hole_name = f"{self.peg_name}_hole"
@@ -157,8 +166,14 @@ class Workcell:
                                      self.payload_error, step_fn=self.step, prefix="arm/", seed=self.config.seed)
         self.hand = sim_hand.SimHand(self.model, self.data, step_fn=self.step, prefix="hand/")
         self.clock = SimClock(self)
-        self.camera = sim_camera.SimCamera(self.model, self.data, "workcell_cam", clock_fn=self.clock.now,
-                                           seed=self.config.seed, noise=self.config.camera_noise)
+        # Realistic sensing: a D415's stereo depth errors and a calibration the controller does not
+        # know the error of (sim/stereo_depth.py, sim/calibration.py); both drawn from the seed.
+        realistic = self.config.sensing == "realistic"
+        self.calibration_error = CalibrationError.draw(self.config.seed) if realistic else CalibrationError()
+        self.camera = sim_camera.SimCamera(
+            self.model, self.data, "workcell_cam", clock_fn=self.clock.now, seed=self.config.seed,
+            noise=self.config.camera_noise, calibration=self.calibration_error if realistic else None,
+            depth_noise=StereoDepthModel(camera_seed=self.config.seed) if realistic else None)
         # The controller's view: the interfaces' members only (self.arm etc. stay for the evaluator).
         self.robot = RobotInterfaces(arm=sealed(self.arm, Arm), hand=sealed(self.hand, Hand),
                                      camera=sealed(self.camera, Camera), clock=sealed(self.clock, Clock))
