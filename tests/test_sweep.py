@@ -170,3 +170,16 @@ def test_a_forked_trial_gives_the_row_of_a_spawned_one() -> None:
     forked = next(local_backend([spec], 1, start="forkserver"))
     spawned = next(local_backend([spec], 1, start="spawn"))
     assert {k: forked[k] for k in SAME} == {k: spawned[k] for k in SAME}
+
+
+def test_sensing_is_part_of_a_condition_its_hash_and_its_row(tmp_path) -> None:
+    sw = Sweep.from_dict({"tasks": ["pear"], "seeds": "1000", "sensing": "realistic",
+                          "conditions": {"real": {"tracker": "oracle"}, "ideal": {"tracker": "oracle", "sensing": "ideal"}}})
+    real, ideal = sw.trials()
+    assert (real.sensing, ideal.sensing) == ("realistic", "ideal")
+    assert real.settings_hash() != ideal.settings_hash()  # the same trial otherwise
+    with pytest.raises(ConfigError, match="unknown sensing"):
+        Sweep.from_dict({"tasks": ["pear"], "sensing": "perfect"})
+    rows = run_sweep(_tiny("sensing", seeds="1000", sensing="realistic"), RunStore(tmp_path / "s"), workers=1,
+                     progress=False)
+    assert rows[0]["sensing"] == "realistic"
