@@ -91,14 +91,15 @@ def main() -> None:
                 "learned_static_mean": LearnedTracker, "icp_static_mean": ICPTracker,
                 "learned_static_aligned": LearnedTracker, "icp_static_aligned": ICPTracker,
                 "learned_resampled": LearnedTracker, "icp_pixel_aligned": ICPTracker,
-                "learned_weak_slide": LearnedTracker}
+                "learned_weak_slide": LearnedTracker, "polish": LearnedTracker}
     kwargs = {"learned": {}, "learned_unsmoothed": {"smooth_gain": 1.0}, "learned_smoothed": {"smooth_gain": DEFAULTS.round_smooth_gain},
               "learned_network_only": {"iterations": args.iterations, "icp_polish": False}, "icp": {},
               "learned_static_mean": {"static_window": STATIC_WINDOW}, "icp_static_mean": {"static_window": STATIC_WINDOW},
               "learned_static_aligned": {"pixel_aligned": False, "static_pixel_aligned": True},
               "icp_static_aligned": {"static_pixel_aligned": True},
               "learned_resampled": {"pixel_aligned": False}, "icp_pixel_aligned": {"pixel_aligned": True},
-              "learned_weak_slide": {"weak_slide_ratio": WEAK_SLIDE_RATIO}}
+              "learned_weak_slide": {"weak_slide_ratio": WEAK_SLIDE_RATIO},
+              "polish": {"network": False}}  # the network bypassed, every other mechanism kept (issue 54)
     if args.depth_weights.exists():
         trackers.update(learned_depth=LearnedTracker, learned_depth_network_only=LearnedTracker)
         kwargs.update(learned_depth={"rotation_weights": args.depth_weights},

@@ -126,6 +126,19 @@ def test_learned_tracker_pulls_a_static_peg_and_hole_in():
 
 
 @needs_weights
+def test_polish_only_tracker_never_runs_the_network_and_still_pulls_the_objects_in(monkeypatch):
+    """The "polish" baseline (issue 54): the learned tracker without its network, all else kept."""
+    from tightfit.perception import network
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the network ran")
+
+    monkeypatch.setattr(network.TrackNet, "forward", refuse)
+    for name, (t, r) in _hold_static(network_only=False, network=False).items():
+        assert t < 1.5e-3 and np.degrees(r) < 1.5, (name, t, np.degrees(r))
+
+
+@needs_weights
 @pytest.mark.xfail(strict=False, reason="the shipped network (44 min of CPU training) has not learned rotation: "
                    "3.4 mm / 4.1 deg on a static peg started 4 mm / 4 deg off (issue 4 target: 1.5 mm / 1.5 deg)")
 def test_network_alone_holds_a_static_peg_and_hole():

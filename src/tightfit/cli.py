@@ -88,7 +88,8 @@ def run(
     outline: Optional[pathlib.Path] = typer.Option(None, help="JSON file with your own peg's outline [[x, y], ...] in "
                                                             "metres (any convex outline; the generic settings)"),
     seed: int = typer.Option(0),
-    tracker: str = typer.Option("learned", help="learned | icp | oracle (ground truth, an upper bound) | noise5 | noise10"),
+    tracker: str = typer.Option("learned", help="learned | polish (learned without its network) | icp | oracle (ground truth, an upper bound) "
+                                                     "| noise5 | noise10"),
     clearance_mm: float = typer.Option(0.25, help="total hole clearance (hole width minus peg width)"),
     sensing: str = typer.Option("ideal", help="ideal (white depth noise, exact calibration) | realistic (a D415's "
                                               "stereo depth errors, an imperfect calibration)"),

@@ -32,7 +32,6 @@ from tightfit.geometry.profiles import PEG_PROFILES
 RUNS = pathlib.Path("runs")
 EXTRA_TASKS = ("hexagon",)  # the benchmark's unseen outline (sim.tracking_models.hexagon_profile)
 DEV_SEEDS = "1000-1011"  # development and A/B runs; the benchmark's test seeds are 0-11 (report, never tune)
-TRACKERS = ("learned", "icp", "oracle", "noise5", "noise10")
 
 
 @dataclass(frozen=True)
@@ -48,6 +47,8 @@ class Condition:
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[A-Za-z0-9_.+-]+", self.name):
             raise ConfigError(f"condition name {self.name!r}: use letters, digits and _ . + - only")
+        from tightfit.experiments.trial import TRACKERS
+
         if self.tracker not in TRACKERS:
             raise ConfigError(f"condition {self.name!r}: unknown tracker {self.tracker!r}; choose from {', '.join(TRACKERS)}")
         if not 0.0 < self.clearance_mm < 5.0:

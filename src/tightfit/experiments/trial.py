@@ -59,7 +59,9 @@ class TrialResult:
         return d
 
 
-TRACKERS = ("learned", "icp", "oracle", "noise5", "noise10")
+# polish: the learned tracker with its network bypassed, every other mechanism kept (issue 54's
+# fair baseline: the network's own contribution is learned minus polish)
+TRACKERS = ("learned", "polish", "icp", "oracle", "noise5", "noise10")
 
 
 class InitialPoseFailed(TrialFailure):
@@ -92,8 +94,8 @@ def make_tracker(kind: str, wc: Workcell):
         raise InitialPoseFailed(f"initial pose estimation found no fit for {missing or 'some objects'}")
     # The hole is fixed to the table (a compliant mount moves it by millimetres at most).
     static = (wc.hole_name,) if wc.config.hole_mount == "rigid" else ()
-    if kind == "learned":
-        tracker = LearnedTracker(cam, wc.robot.clock, models, static=static)  # network + ICP polish
+    if kind in ("learned", "polish"):  # network + ICP polish, or the polish alone
+        tracker = LearnedTracker(cam, wc.robot.clock, models, static=static, network=kind == "learned")
     else:
         tracker = ICPTracker(cam, wc.robot.clock, models, static=static)
     tracker.initialize({n: r.T_world_obj for n, r in est.items()})

@@ -42,6 +42,9 @@ class LearnedTrackerConfig(Section):
 
     SECTION: typing.ClassVar[str] = "tracker"
     iterations: int = num(1, lo=1, hi=10)  # network steps a frame (the prior re-rendered each)
+    # option (False): bypass the network, every other mechanism kept: the polish starts from the
+    # prediction ("polish only", the baseline that measures the network's own contribution)
+    network: bool = num(True, choices=(True, False))
     icp_polish: bool = num(True, choices=(True, False))  # the gated ICP polish after the network
     # Apply the network's rotation (None: only without the polish; the shipped weights have not learned it).
     network_rotation: bool | None = num(None, choices=(True, False))
@@ -192,10 +195,13 @@ class LearnedTracker(Tracker):
             items.append([name, T, win, z0, o_rgb, o_d])
         if not items:
             return out
-        obs = to_input(np.stack([it[4] for it in items]), np.stack([_rel(it[5], it[3]) for it in items]))
         steps = [(self.net, 1.0, float(self.network_rotation))] * self.iterations
         if self.rotation_net is not None:
             steps.append((self.rotation_net, 0.0, 1.0))
+        if not self.config.network:
+            steps = []
+        obs = (to_input(np.stack([it[4] for it in items]), np.stack([_rel(it[5], it[3]) for it in items]))
+               if steps else None)
         for net, use_t, use_r in steps:
             rgbs, deps = [], []
             for it in items:
