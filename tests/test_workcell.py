@@ -156,3 +156,27 @@ def test_camera_composite_is_the_full_render_bit_for_bit() -> None:
     assert np.mean(np.any(after != before, axis=-1)) > 0.3  # the table fills much of the view
     same_as_full()
     wc.close()
+
+
+@pytest.mark.parametrize("placement", ["default", "side", "low_oblique"])
+def test_every_camera_placement_sees_the_whole_workspace_and_the_peg(placement: str) -> None:
+    from tightfit.sim.workcell import CAMERA_PLACEMENTS, HOLE_REGION_M, PEG_REGION_M
+
+    assert placement in CAMERA_PLACEMENTS
+    wc = Workcell(WorkcellConfig(peg="pear", seed=1, camera=placement))
+    K, T_cam_world = wc.camera.true_intrinsics, np.linalg.inv(wc.camera.true_T_world_cam)
+    T_peg = wc.ground_truth().T_world_peg()
+    table_z = T_peg[2, 3]
+    for (x0, x1), (y0, y1) in (PEG_REGION_M, HOLE_REGION_M):
+        for x, y, dz in ((x, y, dz) for x in (x0, x1) for y in (y0, y1) for dz in (0.0, 0.1)):
+            p = T_cam_world @ [x, y, table_z + dz, 1.0]
+            u, v = K.fx * p[0] / p[2] + K.cx, K.fy * p[1] / p[2] + K.cy
+            assert 0.25 < p[2] < 1.2 and 10 < u < K.width - 10 and 10 < v < K.height - 10, (placement, x, y, dz)
+    # the peg's top centre is what the camera sees there
+    top = T_cam_world @ T_peg @ [0.0, 0.0, 0.07, 1.0]  # the top face's centre (a 70 mm peg)
+    u, v = int(round(K.fx * top[0] / top[2] + K.cx)), int(round(K.fy * top[1] / top[2] + K.cy))
+    _, depth = wc.camera.render_rgbd()
+    assert abs(depth[v, u] - top[2]) < 0.01
+    with pytest.raises(ValueError, match="camera placement"):
+        Workcell(WorkcellConfig(camera="ceiling"))
+    wc.close()

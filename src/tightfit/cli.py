@@ -93,6 +93,7 @@ def run(
     clearance_mm: float = typer.Option(0.25, help="total hole clearance (hole width minus peg width)"),
     sensing: str = typer.Option("ideal", help="ideal (white depth noise, exact calibration) | realistic (a D415's "
                                               "stereo depth errors, an imperfect calibration)"),
+    camera: str = typer.Option("default", help="camera placement: default | side | low_oblique"),
     set_: list[str] = typer.Option([], "--set", help="override a controller setting, section.field=value "
                                                       "(repeatable; e.g. --set spiral.max_hover_s=5; "
                                                       "`tightfit settings` lists them)"),
@@ -113,7 +114,8 @@ def run(
         task = profile.name if profile is not None else object
         with _status_line(quiet, f"{task} seed {seed}, {tracker} tracker") as progress:
             result = run_trial(task, seed, tracker=tracker, profile=profile, clearance_m=clearance_mm * 1e-3,
-                               video=video, trace=trace, overrides=overrides, progress=progress, sensing=sensing)
+                               video=video, trace=trace, overrides=overrides, progress=progress, sensing=sensing,
+                               camera=camera)
     except (ValueError, OSError) as err:  # ConfigError, ProfileError, a missing file: say what is wrong
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2)
@@ -202,6 +204,7 @@ def sweep(
     set_: list[str] = typer.Option([], "--set", help="override a controller setting in every condition"),
     clearance_mm: float = typer.Option(0.25),
     sensing: str = typer.Option("ideal", help="ideal | realistic (every condition)"),
+    camera: str = typer.Option("default", help="camera placement: default | side | low_oblique (every condition)"),
     name: Optional[str] = typer.Option(None, help="the run's folder under runs/ (default: the file's name, "
                                                   "or 'sweep'); rerun with the same name to resume"),
     workers: Optional[int] = typer.Option(None, help="trials at once (default: the machine's cores)"),
@@ -218,7 +221,8 @@ def sweep(
             sw = Sweep.from_toml(file, name=name)
         else:
             sw = Sweep.from_dict({"tasks": tasks, "trackers": [t for t in trackers.split(",") if t], "seeds": seeds,
-                                  "set": parse_assignments(set_), "clearance_mm": clearance_mm, "sensing": sensing},
+                                  "set": parse_assignments(set_), "clearance_mm": clearance_mm, "sensing": sensing,
+                                  "camera": camera},
                                  name=name)
         store = RunStore(RUNS / sw.name)
         rows = run_sweep(sw, store, backend=backend, workers=workers, address=address, force=force)

@@ -43,6 +43,7 @@ class Condition:
     overrides: dict = field(default_factory=dict)  # {"section.field": value}
     clearance_mm: float = 0.25
     sensing: str = "ideal"  # or "realistic" (WorkcellConfig.sensing)
+    camera: str = "default"  # a camera placement (WorkcellConfig.camera)
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[A-Za-z0-9_.+-]+", self.name):
@@ -53,10 +54,13 @@ class Condition:
             raise ConfigError(f"condition {self.name!r}: unknown tracker {self.tracker!r}; choose from {', '.join(TRACKERS)}")
         if not 0.0 < self.clearance_mm < 5.0:
             raise ConfigError(f"condition {self.name!r}: clearance_mm = {self.clearance_mm}: allowed range is (0, 5)")
-        from tightfit.sim.workcell import SENSING
+        from tightfit.sim.workcell import CAMERA_PLACEMENTS, SENSING
 
         if self.sensing not in SENSING:
             raise ConfigError(f"condition {self.name!r}: unknown sensing {self.sensing!r}; choose from {', '.join(SENSING)}")
+        if self.camera not in CAMERA_PLACEMENTS:
+            raise ConfigError(f"condition {self.name!r}: unknown camera placement {self.camera!r}; choose from "
+                              f"{', '.join(CAMERA_PLACEMENTS)}")
         from tightfit.control.config import InsertionConfig
 
         InsertionConfig().with_overrides(self.overrides)  # a bad key or value is refused now, not in a worker
@@ -73,6 +77,7 @@ class TrialSpec:
     overrides: dict
     clearance_m: float
     sensing: str = "ideal"
+    camera: str = "default"
 
     @property
     def key(self) -> str:
@@ -86,8 +91,10 @@ class TrialSpec:
         cfg = default_config(self.task, user_outline=self.task in EXTRA_TASKS).with_overrides(self.overrides)
         decides = {"config": cfg.to_dict(), "tracker": self.tracker, "clearance_m": self.clearance_m,
                    "task": self.task, "seed": self.seed}
-        if self.sensing != "ideal":  # (so that the hashes of the runs before sensing stay as they were)
+        if self.sensing != "ideal":  # (so that the hashes of the runs before these stay as they were)
             decides["sensing"] = self.sensing
+        if self.camera != "default":
+            decides["camera"] = self.camera
         blob = json.dumps(decides, sort_keys=True, default=repr)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -114,7 +121,8 @@ class Sweep:
 
     def trials(self) -> list[TrialSpec]:
         """Seed by seed across tasks and conditions, so that a sweep cut short covers them all."""
-        return [TrialSpec(c.name, task, seed, c.tracker, dict(c.overrides), round(c.clearance_mm * 1e-3, 9), c.sensing)
+        return [TrialSpec(c.name, task, seed, c.tracker, dict(c.overrides), round(c.clearance_mm * 1e-3, 9), c.sensing,
+                          c.camera)
                 for seed in self.seeds for c in self.conditions for task in self.tasks]
 
     def to_dict(self) -> dict:
@@ -123,7 +131,7 @@ class Sweep:
 
     @classmethod
     def from_dict(cls, d: dict, name: str | None = None) -> Sweep:
-        known = {"name", "tasks", "seeds", "conditions", "tracker", "trackers", "clearance_mm", "set", "sensing"}
+        known = {"name", "tasks", "seeds", "conditions", "tracker", "trackers", "clearance_mm", "set", "sensing", "camera"}
         extra = sorted(set(d) - known)
         if extra:
             raise ConfigError(f"unknown sweep field(s) {', '.join(extra)}; known: {', '.join(sorted(known))}")
@@ -131,14 +139,16 @@ class Sweep:
         if conditions is None:  # the flag form: one condition per tracker, the same overrides
             trackers = d.get("trackers") or [d.get("tracker", "learned")]
             conditions = [{"name": t, "tracker": t, "overrides": d.get("set", {}),
-                           "clearance_mm": d.get("clearance_mm", 0.25), "sensing": d.get("sensing", "ideal")}
+                           "clearance_mm": d.get("clearance_mm", 0.25), "sensing": d.get("sensing", "ideal"),
+                           "camera": d.get("camera", "default")}
                           for t in trackers]
         elif isinstance(conditions, dict):  # TOML: [conditions.NAME] tables
             conditions = [{"name": k, **v} for k, v in conditions.items()]
         conds = []
         for c in conditions:
-            c = {"sensing": d.get("sensing", "ideal"), **c}  # a sweep's sensing, unless the condition names its own
-            bad = sorted(set(c) - {"name", "tracker", "overrides", "set", "clearance_mm", "sensing"})
+            # a sweep's sensing and camera, unless the condition names its own
+            c = {"sensing": d.get("sensing", "ideal"), "camera": d.get("camera", "default"), **c}
+            bad = sorted(set(c) - {"name", "tracker", "overrides", "set", "clearance_mm", "sensing", "camera"})
             if bad:
                 raise ConfigError(f"condition {c.get('name')!r}: unknown field(s) {', '.join(bad)}")
             overrides = {**c.pop("overrides", {}), **c.pop("set", {})}
@@ -193,7 +203,7 @@ def run_spec(spec: TrialSpec) -> dict:
     t0 = time.perf_counter()
     try:
         r = run_trial(spec.task, spec.seed, tracker=spec.tracker, profile=profile, clearance_m=spec.clearance_m,
-                      overrides=spec.overrides, sensing=spec.sensing).to_dict()
+                      overrides=spec.overrides, sensing=spec.sensing, camera=spec.camera).to_dict()
     except Exception as err:  # never lose the sweep to one trial
         r = {"success": False, "outcome": "error", "reason": f"error: {type(err).__name__}: {err}",
              "planning_s": 0.0, "total_s": 0.0, "wall_s": round(time.perf_counter() - t0, 2), "hand_actions": 0,
@@ -201,7 +211,7 @@ def run_spec(spec: TrialSpec) -> dict:
     phases = [[name, round(float(t), 2)] for name, t in r.get("phases", [])]
     return {"key": spec.key, "condition": spec.condition, "task": spec.task, "seed": spec.seed,
             "tracker": spec.tracker, "overrides": spec.overrides, "clearance_m": spec.clearance_m,
-            "sensing": spec.sensing, "success": r["success"], "outcome": r["outcome"], "reason": r["reason"],
+            "sensing": spec.sensing, "camera": spec.camera, "success": r["success"], "outcome": r["outcome"], "reason": r["reason"],
             "planning_s": r["planning_s"], "total_s": r["total_s"], "wall_s": r["wall_s"],
             "hand_actions": r["hand_actions"], "recoveries": sum(1 for n, _ in phases if n == "recover"),
             "phases": phases, "settings_hash": spec.settings_hash(), "max_rss_mb": _max_rss_mb()}

@@ -46,6 +46,7 @@ class TrialResult:
     phases: list
     overrides: dict = dataclasses.field(default_factory=dict)  # the config overrides it ran with
     sensing: str = "ideal"  # WorkcellConfig.sensing
+    camera: str = "default"  # WorkcellConfig.camera
 
     @property
     def reason(self) -> str:
@@ -115,7 +116,8 @@ def track_every_frame(wc: Workcell, tracker) -> None:
 def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned", profile: Profile | None = None,
               clearance_m: float = 0.25e-3, config: InsertionConfig | None = None, video=None,
               workcell_overrides: dict | None = None, tracker_factory=None, trace=None,
-              overrides: dict | None = None, progress=None, sensing: str = "ideal") -> TrialResult:
+              overrides: dict | None = None, progress=None, sensing: str = "ideal",
+              camera: str = "default") -> TrialResult:
     """Run one trial. config: the controller's settings (default: default_config(task));
     overrides: {"section.field": value} applied on top, and recorded in the result.
     workcell_overrides: extra WorkcellConfig fields (e.g. a fixed hole_pose);
@@ -123,7 +125,8 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
     trace: a .csv path: write the trial's trace there, every 0.1 s of sim time, and its plot
     beside it (experiments/trace.py; a noise wrapper's trace shows the pose under the noise).
     progress(phase, sim_s): called every PROGRESS_PERIOD_S of simulated time (a status line).
-    sensing: "ideal" or "realistic" (WorkcellConfig.sensing: a D415's depth errors, an imperfect calibration)."""
+    sensing: "ideal" or "realistic" (WorkcellConfig.sensing: a D415's depth errors, an imperfect calibration);
+    camera: where the camera is (WorkcellConfig.camera, a CAMERA_PLACEMENTS name)."""
     t_wall = time.perf_counter()
     if trace is not None:
         from tightfit.experiments.trace import check_trace_path
@@ -133,7 +136,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         raise ConfigError(f"unknown tracker {tracker!r}; choose from {', '.join(TRACKERS)}")
     cfg = (config or default_config(task, user_outline=profile is not None)).with_overrides(overrides)
     wc = Workcell(WorkcellConfig(peg=task, profile=profile, seed=seed, clearance_m=clearance_m,
-                                 **{"sensing": sensing, **(workcell_overrides or {})}))
+                                 **{"sensing": sensing, "camera": camera, **(workcell_overrides or {})}))
     gt = wc.ground_truth()
 
     def watchdog(w: Workcell) -> None:
@@ -148,7 +151,8 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
         return TrialResult(task=wc.peg_name, seed=seed, tracker=tracker, success=False, outcome=err.outcome,
                            detail=str(err), planning_s=0.0, total_s=0.0,
                            wall_s=round(time.perf_counter() - t_wall, 2), hand_actions=0, depth_mm=0.0,
-                           tilt_deg=0.0, phases=[], overrides=dict(overrides or {}), sensing=wc.config.sensing)
+                           tilt_deg=0.0, phases=[], overrides=dict(overrides or {}), sensing=wc.config.sensing,
+                           camera=wc.config.camera)
     track_every_frame(wc, trk)
     writer = None
     if video is not None:
@@ -201,6 +205,7 @@ def run_trial(task: str = "large_circle", seed: int = 0, tracker: str = "learned
                          detail=detail, planning_s=round(planning_s, 4), total_s=round(wc.clock.now(), 2),
                          wall_s=round(time.perf_counter() - t_wall, 2), hand_actions=log.hand_actions,
                          depth_mm=round(depth_m * 1e3, 2), tilt_deg=round(float(np.degrees(tilt)), 2),
-                         phases=log.phases, overrides=dict(overrides or {}), sensing=wc.config.sensing)
+                         phases=log.phases, overrides=dict(overrides or {}), sensing=wc.config.sensing,
+                         camera=wc.config.camera)
     wc.close()
     return result

@@ -335,7 +335,9 @@ class _RgbdRenderer:
                 r.disable_depth_rendering()
             far = self._model.vis.map.zfar * self._model.stat.extent
             return rgb, np.where(depth < 0.999 * far, depth, 0).astype(np.float32)
-        if not self.composite:
+        flags = r.scene.flags
+        if not self.composite or flags[mujoco.mjtRndFlag.mjRND_SHADOW] or flags[mujoco.mjtRndFlag.mjRND_REFLECTION]:
+            # A shadow or a reflection of a moving part falls on the static scene: render it all.
             rgb, zbuf = self._pass(data, camera, mujoco.mjtCatBit.mjCAT_ALL.value)
             return np.flipud(rgb).copy(), self._metric_depth(np.flipud(zbuf))
         key = self.static_key(data)

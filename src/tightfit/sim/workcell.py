@@ -34,6 +34,14 @@ HOLE_REGION_M = ((0.45, 0.65), (0.08, 0.22))
 # The static RGB-D camera, ~0.7 m from the workspace centre, looking down at it.
 CAMERA_POSITION_M = (1.02, -0.32, 0.48)
 CAMERA_LOOKAT_M = (0.55, 0.0, 0.04)
+# Where a user may put the camera (position, look-at; issue 54): today's, from the side opposite
+# the peg (the hole nearer, ~0.55-0.95 m), and low and oblique in front (17 deg above the table,
+# where the hole's inside is hardly seen).
+CAMERA_PLACEMENTS = {
+    "default": (CAMERA_POSITION_M, CAMERA_LOOKAT_M),
+    "side": ((0.55, 0.75, 0.45), (0.55, 0.0, 0.04)),
+    "low_oblique": ((1.15, 0.05, 0.25), (0.55, 0.0, 0.06)),
+}
 # A second, wider view for videos (not used by the controller).
 OVERVIEW_POSITION_M = (0.55, 1.25, 0.75)
 OVERVIEW_LOOKAT_M = (0.45, 0.0, 0.15)
@@ -69,6 +77,7 @@ class WorkcellConfig:
     camera_noise: bool = True
     # "ideal": white, zero-mean depth noise; "realistic": a D415's stereo errors (sim/stereo_depth.py).
     sensing: str = "ideal"
+    camera: str = "default"  # a CAMERA_PLACEMENTS name
     peg_in_hole: bool = False  # start with the peg seated in its hole (benchmarks, tests)
     timestep_s: float = TIMESTEP_S
 
@@ -123,6 +132,8 @@ class Workcell:
     def __init__(self, config: WorkcellConfig = WorkcellConfig()):
         if config.sensing not in SENSING:
             raise ValueError(f"unknown sensing {config.sensing!r}; choose from {', '.join(SENSING)}")
+        if config.camera not in CAMERA_PLACEMENTS:
+            raise ValueError(f"unknown camera placement {config.camera!r}; choose from {', '.join(CAMERA_PLACEMENTS)}")
         self.config = config
         self.peg_name = config.peg_name
         self.hole_name = f"{self.peg_name}_hole"
@@ -157,7 +168,7 @@ class Workcell:
                 pos_m=(px, py, pz), quat=(np.cos(pyaw / 2), 0.0, 0.0, np.sin(pyaw / 2)))
         add_hole(spec, HoleSpec(cfg.peg_profile, clearance_m=cfg.clearance_m, mount=cfg.hole_mount),
                  self.hole_name, pos_m=(hx, hy, _hole_floor_height_m()), yaw_rad=hyaw)
-        sim_camera.add_camera(spec, "workcell_cam", CAMERA_POSITION_M, CAMERA_LOOKAT_M)
+        sim_camera.add_camera(spec, "workcell_cam", *CAMERA_PLACEMENTS[self.config.camera])
         sim_camera.add_camera(spec, "overview", OVERVIEW_POSITION_M, OVERVIEW_LOOKAT_M)
         return spec
 
