@@ -248,9 +248,21 @@ def local_backend(specs: list[TrialSpec], workers: int, start: str = "forkserver
         yield from pool.imap_unordered(run_spec, specs)
 
 
+def run_spec_forked(spec: TrialSpec) -> dict:
+    """run_spec in a fresh process forked from this process's fork server, which imports the
+    package once (PRELOAD): a Ray worker runs trial after trial so, each as fresh as the local
+    backend's, without paying the ~4 s of imports a fresh Ray worker did for every trial."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(PRELOAD)
+    with ctx.Pool(1, maxtasksperchild=1) as pool:
+        return pool.apply(run_spec, (spec,))
+
+
 def ray_backend(specs: list[TrialSpec], workers: int, address: str | None = None) -> Iterator[dict]:
     """Ray: a local instance with `workers` CPUs, or the cluster at address ("auto" or host:port).
-    Each trial is a task with max_calls=1, so it runs in a fresh worker process."""
+    Each trial is a task run in a fresh process forked from its worker (run_spec_forked)."""
     try:
         import ray
     except ImportError as err:
@@ -262,7 +274,7 @@ def ray_backend(specs: list[TrialSpec], workers: int, address: str | None = None
         else:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
-        remote = ray.remote(num_cpus=1, max_calls=1)(run_spec)
+        remote = ray.remote(num_cpus=1)(run_spec_forked)
         pending = [remote.remote(s) for s in specs]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
