@@ -92,7 +92,7 @@ def test_the_same_seed_gives_the_same_frame_and_bad_settings_are_refused() -> No
         StereoDepthModel(fixed_fraction=1.5)
 
 
-def test_workcell_realistic_sensing_changes_the_depth_only_where_asked() -> None:
+def test_workcell_realistic_sensing_changes_the_depth() -> None:
     from tightfit.sim.workcell import Workcell, WorkcellConfig
 
     frames = {}
@@ -100,9 +100,6 @@ def test_workcell_realistic_sensing_changes_the_depth_only_where_asked() -> None
         wc = Workcell(WorkcellConfig(peg="pear", seed=4, sensing=sensing))
         frames[sensing] = wc.camera.latest_frame()
         wc.close()
-    # the colour is the ideal camera's (its noise drawn after the depth's, so not the same draws)
-    rgb_diff = frames["ideal"].rgb.astype(float) - frames["realistic"].rgb.astype(float)
-    assert abs(rgb_diff.mean()) < 0.1 and rgb_diff.std() < 4.0
     # the table and what stands on it (the back wall, beyond 1 m, errs by centimetres)
     both = (frames["ideal"].depth_m > 0) & (frames["ideal"].depth_m < 1.0) & (frames["realistic"].depth_m > 0)
     diff = (frames["realistic"].depth_m - frames["ideal"].depth_m)[both]
@@ -134,3 +131,35 @@ def test_the_controller_gets_a_calibrated_camera_that_is_not_the_truth() -> None
     assert np.array_equal(ideal.robot.camera.T_world_cam, ideal.camera.true_T_world_cam)
     assert ideal.robot.camera.intrinsics == ideal.camera.true_intrinsics
     ideal.close()
+
+
+def test_colour_drifts_smoothly_repeats_and_its_noise_grows_with_the_signal() -> None:
+    from tightfit.sim.colour import CameraColourModel
+
+    m = CameraColourModel(camera_seed=3)
+    g = np.array([m.gain(t) for t in np.arange(0.0, 40.0, 1.0 / 30.0)])
+    assert np.ptp(g[:, 1]) > 0.1  # exposure swings over a trial
+    assert np.max(np.abs(np.diff(g, axis=0))) < 0.005  # but smoothly, frame to frame
+    assert np.ptp(g[:, 0] / g[:, 2]) > 0.02  # and the white balance with it
+    assert not np.allclose(CameraColourModel(camera_seed=4).gain(5.0), m.gain(5.0))
+    rgb = np.zeros((100, 200, 3), np.uint8)
+    rgb[:, :100], rgb[:, 100:] = 20, 220
+    a = m.apply(rgb, np.random.default_rng(1), time_s=2.0)
+    assert np.array_equal(a, m.apply(rgb, np.random.default_rng(1), time_s=2.0))
+    dark, bright = a[:, :100].astype(float), a[:, 100:].astype(float)
+    assert bright.std() > 1.5 * dark.std()  # shot noise
+    assert abs(bright.mean() / 220 - m.gain(2.0).mean()) < 0.02
+
+
+def test_each_realistic_seed_has_its_own_light_and_the_ideal_cell_keeps_its_own() -> None:
+    from tightfit.sim.workcell import Workcell, WorkcellConfig
+
+    diffuse = {}
+    for sensing in ("ideal", "realistic"):
+        for seed in (1, 2):
+            wc = Workcell(WorkcellConfig(peg="pear", seed=seed, sensing=sensing))
+            diffuse[sensing, seed] = wc.model.light_diffuse.copy()
+            wc.close()
+    assert np.array_equal(diffuse["ideal", 1], diffuse["ideal", 2])
+    assert not np.allclose(diffuse["realistic", 1], diffuse["realistic", 2])
+    assert not np.allclose(diffuse["realistic", 1], diffuse["ideal", 1])

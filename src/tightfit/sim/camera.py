@@ -27,6 +27,7 @@ from tightfit.rendering import metric_depth
 
 if TYPE_CHECKING:
     from tightfit.sim.calibration import CalibrationError
+    from tightfit.sim.colour import CameraColourModel
     from tightfit.sim.stereo_depth import StereoDepthModel
 
 # --- D415-like sensor constants (docs/facts.md where facts, "choice" where ours) -------------------
@@ -148,8 +149,8 @@ class RgbNoiseModel:
 
     sigma_levels: float = RGB_NOISE_SIGMA_LEVELS
 
-    def apply(self, rgb: NDArray[np.uint8], rng: np.random.Generator) -> NDArray[np.uint8]:
-        """A noisy copy of the 8-bit RGB image."""
+    def apply(self, rgb: NDArray[np.uint8], rng: np.random.Generator, time_s: float = 0.0) -> NDArray[np.uint8]:
+        """A noisy copy of the 8-bit RGB image (time_s is not used; colour.CameraColourModel uses it)."""
         if self.sigma_levels <= 0:
             return rgb.copy()
         out = rgb.astype(np.int16)
@@ -413,7 +414,7 @@ class SimCamera(Camera):
         noise: bool = True,
         *,
         depth_noise: DepthNoiseModel | StereoDepthModel | None = None,
-        rgb_noise: RgbNoiseModel | None = None,
+        rgb_noise: RgbNoiseModel | CameraColourModel | None = None,
         calibration: CalibrationError | None = None,
     ) -> None:
         self._model = model
@@ -504,7 +505,7 @@ class SimCamera(Camera):
             # ticks happened to be requested.
             rng = np.random.default_rng([self._seed % 2**63, tick % 2**63])
             depth = self.depth_noise.apply(depth, rng, rgb=rgb)
-            rgb = self.rgb_noise.apply(rgb, rng)
+            rgb = self.rgb_noise.apply(rgb, rng, time_s=tick / FRAME_RATE_HZ)
         rgb.flags.writeable = False
         depth.flags.writeable = False
         frame = RGBDFrame(rgb=rgb, depth_m=depth, time_s=tick / FRAME_RATE_HZ)

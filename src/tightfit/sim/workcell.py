@@ -21,6 +21,7 @@ from tightfit.sim import arm as sim_arm
 from tightfit.sim import camera as sim_camera
 from tightfit.sim import hand as sim_hand
 from tightfit.sim.calibration import CalibrationError
+from tightfit.sim.colour import CameraColourModel, lighting
 from tightfit.sim.evaluation import GroundTruth
 from tightfit.sim.objects import DEFAULT_CLEARANCE_M, HoleSpec, PegSpec, add_hole, add_peg
 from tightfit.sim.physics import TIMESTEP_S, apply_default_options
@@ -156,7 +157,7 @@ class Workcell:
         # by triangles; 14x8 instead of 28x16 cuts a 640x480 RGB-D frame from ~12 to ~10 ms.
         spec.visual.quality.numslices = 14
         spec.visual.quality.numstacks = 8
-        _add_room(spec)
+        _add_room(spec, lighting(cfg.seed) if cfg.sensing == "realistic" else None)
         flange = sim_arm.add_wam(spec, self.true_arm_params, prefix="arm/")
         self.hand_info = sim_hand.add_hand(flange, prefix="hand/")
         hx, hy, hyaw = self.hole_pose
@@ -184,7 +185,8 @@ class Workcell:
         self.camera = sim_camera.SimCamera(
             self.model, self.data, "workcell_cam", clock_fn=self.clock.now, seed=self.config.seed,
             noise=self.config.camera_noise, calibration=self.calibration_error if realistic else None,
-            depth_noise=StereoDepthModel(camera_seed=self.config.seed) if realistic else None)
+            depth_noise=StereoDepthModel(camera_seed=self.config.seed) if realistic else None,
+            rgb_noise=CameraColourModel(camera_seed=self.config.seed) if realistic else None)
         # The controller's view: the interfaces' members only (self.arm etc. stay for the evaluator).
         self.robot = RobotInterfaces(arm=sealed(self.arm, Arm), hand=sealed(self.hand, Hand),
                                      camera=sealed(self.camera, Camera), clock=sealed(self.clock, Clock))
@@ -248,8 +250,9 @@ def _hole_floor_height_m() -> float:
     return HOLE_FLOOR_THICKNESS_M  # the hole block's floor rests on the table
 
 
-def _add_room(spec: mujoco.MjSpec) -> None:
-    """Table, floor, a back wall and lights: what the camera sees around the task."""
+def _add_room(spec: mujoco.MjSpec, lights: dict | None = None) -> None:
+    """Table, floor, a back wall and lights: what the camera sees around the task. lights: the
+    key and fill lights' changes (colour.lighting, realistic sensing), else today's."""
     wb = spec.worldbody
     tex = spec.add_texture(name="table_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
                            builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT, width=256, height=256,
@@ -267,7 +270,10 @@ def _add_room(spec: mujoco.MjSpec) -> None:
                 rgba=[0.35, 0.35, 0.38, 1], contype=0, conaffinity=0)
     wb.add_geom(name="back_wall", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 2.0, 1.2], pos=[-0.9, 0, 0.3],
                 rgba=[0.8, 0.8, 0.78, 1], contype=0, conaffinity=0)
-    wb.add_light(name="key", pos=[0.8, -0.6, 1.6], dir=[-0.3, 0.4, -1.0], diffuse=[0.7, 0.7, 0.7],
-                 specular=[0.1, 0.1, 0.1], castshadow=False)
-    wb.add_light(name="fill", pos=[0.2, 0.8, 1.4], dir=[0.2, -0.5, -1.0], diffuse=[0.4, 0.4, 0.4],
-                 specular=[0.0, 0.0, 0.0], castshadow=False)
+    lights = lights or {}
+    key = {"pos": [0.8, -0.6, 1.6], "dir": [-0.3, 0.4, -1.0], "diffuse": [0.7, 0.7, 0.7],
+           "specular": [0.1, 0.1, 0.1], **lights.get("key", {})}
+    fill = {"pos": [0.2, 0.8, 1.4], "dir": [0.2, -0.5, -1.0], "diffuse": [0.4, 0.4, 0.4],
+            "specular": [0.0, 0.0, 0.0], **lights.get("fill", {})}
+    wb.add_light(name="key", castshadow=False, **key)
+    wb.add_light(name="fill", castshadow=False, **fill)
