@@ -106,14 +106,7 @@ class DepthNoiseModel:
         # Empty pixels count as very far, so silhouettes against "nothing" are edges too.
         d = np.array(depth_m, dtype=np.float32)
         d[d <= 0] = 1e3
-        jump_x = np.abs(np.diff(d, axis=1)) > self.edge_jump_threshold_m
-        jump_y = np.abs(np.diff(d, axis=0)) > self.edge_jump_threshold_m
-        mask = np.zeros(d.shape, dtype=bool)
-        mask[:, 1:] |= jump_x
-        mask[:, :-1] |= jump_x
-        mask[1:, :] |= jump_y
-        mask[:-1, :] |= jump_y
-        return mask
+        return step_mask(d, self.edge_jump_threshold_m)
 
     def apply(self, depth_m: NDArray[np.floating], rng: np.random.Generator,
               rgb: NDArray[np.uint8] | None = None) -> NDArray[np.float32]:
@@ -141,6 +134,18 @@ class DepthNoiseModel:
         valid &= ~(~edge & (u < self.random_dropout_rate))
         noisy[~valid] = 0.0
         return noisy
+
+
+def step_mask(d: NDArray[np.float32], threshold_m: float) -> NDArray[np.bool_]:
+    """Pixels beside a jump of more than threshold_m to a 4-neighbour (both sides of it)."""
+    jump_x = np.abs(np.diff(d, axis=1)) > threshold_m
+    jump_y = np.abs(np.diff(d, axis=0)) > threshold_m
+    mask = np.zeros(d.shape, dtype=bool)
+    mask[:, 1:] |= jump_x
+    mask[:, :-1] |= jump_x
+    mask[1:, :] |= jump_y
+    mask[:-1, :] |= jump_y
+    return mask
 
 
 @dataclass(frozen=True)

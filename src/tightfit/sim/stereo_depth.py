@@ -129,7 +129,7 @@ class StereoDepthModel:
             fat = (true > 0) & (far - near > self.edge_jump_threshold_m)  # a nearer surface within reach
             z = np.where(fat, near, true)
         # Pixels at a remaining depth step: some take a depth between its two sides, some none.
-        edge = _step_pixels(np.where(z > 0, z, np.float32(1e3)), self.edge_jump_threshold_m) & (z > 0)
+        edge = ideal.step_mask(np.where(z > 0, z, np.float32(1e3)), self.edge_jump_threshold_m) & (z > 0)
         iv, iu = np.nonzero(edge)
         z_near, z_far = _neighbourhood_extremes(z, iv, iu)
         flying = u[iv, iu] < self.flying_pixel_probability
@@ -195,18 +195,6 @@ def _extreme_filter(a: NDArray, radius: int, op) -> NDArray:
     for k in range(1, 2 * radius + 1):
         op(out, rows[k:k + h], out=out)
     return out
-
-
-def _step_pixels(d: NDArray[np.float32], threshold_m: float) -> NDArray[np.bool_]:
-    """Pixels beside a jump of more than threshold_m to a 4-neighbour (both sides of it)."""
-    jump_x = np.abs(np.diff(d, axis=1)) > threshold_m
-    jump_y = np.abs(np.diff(d, axis=0)) > threshold_m
-    mask = np.zeros(d.shape, dtype=bool)
-    mask[:, 1:] |= jump_x
-    mask[:, :-1] |= jump_x
-    mask[1:, :] |= jump_y
-    mask[:-1, :] |= jump_y
-    return mask
 
 
 def _neighbourhood_extremes(z: NDArray[np.float32], iv: NDArray, iu: NDArray) -> tuple[NDArray, NDArray]:
