@@ -163,3 +163,13 @@ def test_each_realistic_seed_has_its_own_light_and_the_ideal_cell_keeps_its_own(
     assert np.array_equal(diffuse["ideal", 1], diffuse["ideal", 2])
     assert not np.allclose(diffuse["realistic", 1], diffuse["realistic", 2])
     assert not np.allclose(diffuse["realistic", 1], diffuse["ideal", 1])
+
+
+def test_the_shifted_view_minimum_filter_is_scipys() -> None:
+    from scipy import ndimage
+
+    from tightfit.sim.stereo_depth import _minimum_filter
+
+    a = np.random.default_rng(0).random((48, 64)).astype(np.float32)
+    for radius in (1, 2, 3):
+        assert np.array_equal(_minimum_filter(a, radius), ndimage.minimum_filter(a, size=2 * radius + 1, mode="nearest"))

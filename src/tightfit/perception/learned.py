@@ -195,11 +195,11 @@ class LearnedTracker(Tracker):
             items.append([name, T, win, z0, o_rgb, o_d])
         if not items:
             return out
-        steps = [(self.net, 1.0, float(self.network_rotation))] * self.iterations
-        if self.rotation_net is not None:
-            steps.append((self.rotation_net, 0.0, 1.0))
-        if not self.config.network:
-            steps = []
+        steps = []  # none for the polish alone (network=False)
+        if self.config.network:
+            steps = [(self.net, 1.0, float(self.network_rotation))] * self.iterations
+            if self.rotation_net is not None:
+                steps.append((self.rotation_net, 0.0, 1.0))
         obs = (to_input(np.stack([it[4] for it in items]), np.stack([_rel(it[5], it[3]) for it in items]))
                if steps else None)
         for net, use_t, use_r in steps:

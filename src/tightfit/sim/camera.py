@@ -344,8 +344,7 @@ class _RgbdRenderer:
         flags = r.scene.flags
         if not self.composite or flags[mujoco.mjtRndFlag.mjRND_SHADOW] or flags[mujoco.mjtRndFlag.mjRND_REFLECTION]:
             # A shadow or a reflection of a moving part falls on the static scene: render it all.
-            rgb, zbuf = self._pass(data, camera, mujoco.mjtCatBit.mjCAT_ALL.value)
-            return np.flipud(rgb).copy(), self._metric_depth(np.flipud(zbuf))
+            return self.render_full(data, camera)
         key = self.static_key(data)
         if self._background is None or self._background[0] != key:
             rgb, zbuf = self._pass(data, camera, mujoco.mjtCatBit.mjCAT_STATIC.value)

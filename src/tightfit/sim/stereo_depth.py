@@ -123,17 +123,16 @@ class StereoDepthModel:
         u = ideal._noise_window(ideal._uniform_pool(), rng, shape)  # decides every kind of dropout
         mix = ideal._noise_window(ideal._uniform_pool(), rng, shape)
         far = np.where(true > 0, true, np.float32(1e3))  # empty pixels count as far away
-        z = true
+        z = true.copy()
         if self.edge_fatten_px > 0:
-            near = _extreme_filter(far, self.edge_fatten_px, np.minimum)
+            near = _minimum_filter(far, self.edge_fatten_px)
             fat = (true > 0) & (far - near > self.edge_jump_threshold_m)  # a nearer surface within reach
-            z = np.where(fat, near, true)
+            z[fat] = near[fat]
         # Pixels at a remaining depth step: some take a depth between its two sides, some none.
         edge = ideal.step_mask(np.where(z > 0, z, np.float32(1e3)), self.edge_jump_threshold_m) & (z > 0)
         iv, iu = np.nonzero(edge)
         z_near, z_far = _neighbourhood_extremes(z, iv, iu)
         flying = u[iv, iu] < self.flying_pixel_probability
-        z = z.copy()
         z[iv[flying], iu[flying]] = z_near[flying] + mix[iv, iu][flying] * (z_far[flying] - z_near[flying])
         noisy = np.power(z, np.float32(self.exponent))  # sigma(z) = a z^p, in float32 and in place
         noisy *= np.float32(self.sigma_at_1m_m)
@@ -183,17 +182,17 @@ class StereoDepthModel:
         return p
 
 
-def _extreme_filter(a: NDArray, radius: int, op) -> NDArray:
-    """The minimum (op=np.minimum) or maximum of every (2 radius + 1)^2 square, edges replicated:
-    scipy.ndimage's minimum_filter(mode="nearest") by shifted views, 3x faster on a frame."""
+def _minimum_filter(a: NDArray, radius: int) -> NDArray:
+    """The minimum of every (2 radius + 1)^2 square, edges replicated: scipy.ndimage's
+    minimum_filter(mode="nearest") by shifted views, 3x faster on a frame."""
     h, w = a.shape
     padded = np.pad(a, radius, mode="edge")
     rows = padded[:, :w].copy()
     for k in range(1, 2 * radius + 1):
-        op(rows, padded[:, k:k + w], out=rows)
+        np.minimum(rows, padded[:, k:k + w], out=rows)
     out = rows[:h].copy()
     for k in range(1, 2 * radius + 1):
-        op(out, rows[k:k + h], out=out)
+        np.minimum(out, rows[k:k + h], out=out)
     return out
 
 
